@@ -1,0 +1,85 @@
+"""Whole images: the tracer against the float64 reference, across tilings, processes and scales."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import reference_tracer
+
+from scenes import feature_scene, transformed
+from tracer.parallel import render_parallel
+from tracer.render import render_image, render_tile
+from tracer.scene import load_scene
+from tracer.world import SPAWN_EPS, World
+
+
+@pytest.fixture(scope="module")
+def doc():
+    return feature_scene(64, 48)
+
+
+@pytest.fixture(scope="module")
+def image(doc):
+    return render_image(World(load_scene(doc)), tile_size=16)
+
+
+@pytest.mark.parametrize("depth", [0, 1, 2, 5])
+def test_matches_float64_reference(doc, depth, monkeypatch):
+    """Same spawn offset as ours (SPAWN_EPS of the half-size = SPAWN_EPS/2 of the full size): the
+    only differences left are float32 output rounding (≤ 6e-8 relative) and Embree's float32
+    triangle/hull traversal, which is refined in float64. 1e-6 absolute covers that with margin."""
+    monkeypatch.setattr(reference_tracer, "OFFSET_REL", SPAWN_EPS / 2)
+    doc = {**doc, "image": {**doc["image"], "max_depth": depth}}
+    ref = reference_tracer.reference_render(doc)
+    img = render_image(World(load_scene(doc)), tile_size=16)
+    assert np.isfinite(img).all()
+    np.testing.assert_allclose(img, ref, rtol=0, atol=1e-6)
+
+
+def test_spawn_offset_changes_almost_nothing(doc, image):
+    """Against the reference's own tiny offset (1e-7 of the scene): the offset moves a secondary
+    ray by at most 1e-5 of the scene, which can only change pixels whose ray tree grazes a
+    silhouette (a few out of 3072 here); every other pixel agrees to 1e-4 (specular powers up to
+    300 amplify the float differences)."""
+    ref = reference_tracer.reference_render(doc)
+    d = np.abs(image - ref).max(axis=2)
+    assert (d > 1e-4).sum() <= 10
+    assert d.mean() < 1e-4
+
+
+def test_tiling_order_and_processes_do_not_change_a_bit(doc, image):
+    scene = load_scene(doc)
+    world = World(scene)
+    for size in (1, 7, 64):
+        np.testing.assert_array_equal(render_image(world, tile_size=size), image)
+    # one tile rendered alone, out of order, equals the same pixels of the whole image
+    np.testing.assert_array_equal(render_tile(world, (13, 5, 40, 29)), image[5:29, 13:40])
+    par, stats = render_parallel(scene, tile_size=8, workers=2)
+    np.testing.assert_array_equal(par, image)
+    assert stats["eye"] == 64 * 48
+
+
+def test_supersampling_is_tiling_invariant_and_converges(doc):
+    doc4 = {**doc, "image": {**doc["image"], "spp": 9, "seed": 3}}
+    world = World(load_scene(doc4))
+    a = render_image(world, tile_size=64)
+    np.testing.assert_array_equal(render_image(world, tile_size=5), a)
+    other_seed = World(load_scene({**doc4, "image": {**doc4["image"], "seed": 4}}))
+    b = render_image(other_seed, tile_size=64)
+    assert not np.array_equal(a, b)  # the seed matters
+    assert np.abs(a - b).mean() < 0.02  # but both estimate the same image
+
+
+@pytest.mark.parametrize(
+    ("scale", "shift"),
+    [(1e-4, (0, 0, 0)), (1e6, (0, 0, 0)), (1.0, (1e5, -1e5, 1e5)), (1e-4, (1e5, 0, 0))],
+)
+def test_same_image_at_any_scale(doc, image, scale, shift):
+    """Geometry is traced in a normalised space, so scaling or moving the whole scene changes only
+    the float64 rounding of that map (~1e-16 relative; at 1e5 offset with 1e-4 size, 1e-7 of the
+    scene). The images agree to 1e-5 everywhere: no speckles, no lost contact shadows."""
+    img = render_image(World(load_scene(transformed(doc, scale, shift))), tile_size=16)
+    assert np.isfinite(img).all()
+    d = np.abs(img - image).max(axis=2)
+    assert (d > 1e-5).sum() <= 2, np.argwhere(d > 1e-5)
+    assert d.mean() < 1e-6

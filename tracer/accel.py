@@ -1,0 +1,117 @@
+"""Acceleration: Embree (float32 BVH) for triangles and for hulls around analytic primitives.
+
+Two Embree scenes:
+- `exact`: real triangles (triangle sets, meshes, fans of convex polygons). Embree's hit is the
+  answer; t is refined in float64 on the hit triangle's plane.
+- `hulls`: closed triangle hulls around spheres and cones and flat rectangles around non-convex
+  polygons. A hull hit only says "test this primitive": it is tested exactly in float64 and the ray
+  is traced on past the hull face until no hull face is left before the best hit (a bounded loop).
+  Every primitive a ray meets has a hull face in front of the hit unless the ray starts inside the
+  hull; those primitives (the hull neighbours of the primitive the ray leaves from, and the hulls
+  holding the eye) are tested up front. So the loop is exact, not a heuristic.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+MAX_HULL_STEPS = 64  # bound on hull faces crossed by one ray in one query
+RESTART = 1e-6  # step past a crossed hull face, relative to max(1, |origin|)
+F32_MAX = np.float32(3.0e38)
+
+
+@dataclass
+class Counters:
+    """Work done by one tracer, added up across calls (plain ints and floats)."""
+
+    embree_rays: int = 0  # rays handed to Embree (hull restarts included)
+    embree_s: float = 0.0  # seconds inside Embree calls
+    hull_tests: int = 0  # exact primitive tests triggered by hull hits and neighbours
+    hull_step_limit: int = 0  # rays that hit MAX_HULL_STEPS (should stay 0)
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class EmbreeMesh:
+    """One Embree scene holding one triangle mesh, with float32 batched queries."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.scene = rtcore_scene.EmbreeScene()
+        self._mesh = TriangleMesh(
+            self.scene,
+            np.ascontiguousarray(vertices, dtype=np.float32),
+            np.ascontiguousarray(faces, dtype=np.int32),
+        )
+        self.n_faces = len(faces)
+
+    def intersect(self, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, c: Counters):
+        """Nearest face within (0, tfar): (t float32, face id int32 or −1, u, v)."""
+        o32 = o.astype(np.float32)
+        d32 = d.astype(np.float32)
+        tf = np.minimum(tfar, F32_MAX).astype(np.float32)
+        start = time.perf_counter()
+        res = self.scene.run(o32, d32, dists=tf, output=1)
+        c.embree_s += time.perf_counter() - start
+        c.embree_rays += len(o)
+        return res["tfar"], res["primID"], res["u"], res["v"]
+
+    def occluded(self, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, c: Counters):
+        """True where any face lies within (0, tfar)."""
+        o32 = o.astype(np.float32)
+        d32 = d.astype(np.float32)
+        tf = np.minimum(tfar, F32_MAX).astype(np.float32)
+        start = time.perf_counter()
+        res = self.scene.run(o32, d32, dists=tf, query="OCCLUDED")
+        c.embree_s += time.perf_counter() - start
+        c.embree_rays += len(o)
+        return res >= 0
+
+
+@dataclass
+class HullSet:
+    """Hull faces in Embree plus what to test when one is hit."""
+
+    mesh: EmbreeMesh
+    owner: np.ndarray  # (faces,) analytic primitive id of each hull face
+    nbr_start: np.ndarray  # (prims + 1,) CSR of hulls overlapping each hull (self included)
+    nbr: np.ndarray
+    eye_prims: np.ndarray  # primitives whose hull may hold the eye
+    stats: Counters = field(default_factory=Counters)
+
+
+def overlap_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All (i, j), i != j, whose boxes [lo, hi] overlap: sort and sweep on x, then test y and z."""
+    n = len(lo)
+    order = np.argsort(lo[:, 0], kind="stable")
+    xs = lo[order, 0]
+    end = np.searchsorted(xs, hi[order, 0], side="right")
+    count = end - np.arange(n) - 1
+    i_sorted = np.repeat(np.arange(n), count)
+    offs = np.arange(i_sorted.size) - np.repeat(np.cumsum(count) - count, count)
+    j_sorted = i_sorted + 1 + offs
+    i, j = order[i_sorted], order[j_sorted]
+    ok = ((lo[i, 1:] <= hi[j, 1:]) & (lo[j, 1:] <= hi[i, 1:])).all(axis=1)
+    i, j = i[ok], j[ok]
+    return np.concatenate([i, j]), np.concatenate([j, i])
+
+
+def neighbour_table(lo: np.ndarray, hi: np.ndarray, volumetric: np.ndarray):
+    """CSR of hull neighbours (self first) for volumetric primitives; flat ones get none."""
+    n = len(lo)
+    i, j = overlap_pairs(lo, hi)
+    keep = volumetric[i] & volumetric[j]
+    i, j = i[keep], j[keep]
+    selves = np.flatnonzero(volumetric)
+    i = np.concatenate([selves, i])
+    j = np.concatenate([selves, j])
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(start, i + 1, 1)
+    return np.cumsum(start), j.astype(np.int64)

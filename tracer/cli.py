@@ -1,0 +1,115 @@
+"""The `rayfarm` command line. `rayfarm render` renders on this machine, without Redis."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _nonnegative(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rayfarm", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("render", help="render a scene on this machine, on all cores")
+    r.add_argument("scene", help="scene document (.json, .yaml)")
+    r.add_argument("-o", "--output", required=True, help="output image, .png or .exr")
+    r.add_argument("--width", type=_positive)
+    r.add_argument("--height", type=_positive)
+    r.add_argument("--spp", type=_positive, help="samples per pixel")
+    r.add_argument("--max-depth", type=_nonnegative, dest="max_depth")
+    r.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, help="processes")
+    r.add_argument("--tile-size", type=_positive, default=32, dest="tile_size")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def cmd_render(args) -> int:
+    from .imageio import write_image
+    from .parallel import render_parallel
+    from .scene import SceneError, load_scene, scene_hash
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".exr"):
+        print(f"rayfarm: output must end in .png or .exr: {out}", file=sys.stderr)
+        return 2
+    try:
+        scene = load_scene(args.scene)
+        overrides = {k: getattr(args, k) for k in ("width", "height", "spp", "max_depth")}
+        overrides = {k: v for k, v in overrides.items() if v is not None}
+        if overrides:
+            scene = scene.with_image(**overrides)
+    except SceneError as err:
+        print(f"rayfarm: invalid scene {args.scene}:\n{err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"rayfarm: cannot read {args.scene}: {err}", file=sys.stderr)
+        return 2
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=1, unit="tile", desc=out.name, mininterval=0.5)
+
+    def progress(done: int, total: int) -> None:
+        if bar.total != total:
+            bar.reset(total=total)
+        bar.update(done - bar.n)
+
+    start = time.perf_counter()
+    try:
+        img, stats = render_parallel(scene, args.tile_size, args.workers, progress if bar else None)
+    except SceneError as err:  # mesh files are read when the scene is built
+        print(f"rayfarm: invalid scene {args.scene}:\n{err}", file=sys.stderr)
+        return 2
+    finally:
+        if bar:
+            bar.close()
+    seconds = time.perf_counter() - start
+    meta = {
+        "rayfarm:scene_hash": scene_hash(scene),
+        "rayfarm:spp": scene.image.spp,
+        "rayfarm:max_depth": scene.image.max_depth,
+        "rayfarm:render_seconds": float(seconds),
+        "rayfarm:worker_seconds": float(stats.get("seconds", 0.0)),
+        "rayfarm:embree_seconds": float(stats.get("embree_s", 0.0)),
+    }
+    for kind in ("eye", "shadow", "reflected", "refracted"):
+        meta[f"rayfarm:rays_{kind}"] = int(stats.get(kind, 0))
+    meta["rayfarm:rays_embree"] = int(stats.get("embree_rays", 0))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_image(out, img, meta)
+    if not args.quiet:
+        rays = sum(int(stats.get(k, 0)) for k in ("eye", "shadow", "reflected", "refracted"))
+        print(
+            f"{out}: {scene.image.width}x{scene.image.height}, spp {scene.image.spp}, "
+            f"{rays:,} rays in {seconds:.2f} s ({rays / max(seconds, 1e-9) / 1e6:.2f} Mrays/s)",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "render":
+        return cmd_render(args)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

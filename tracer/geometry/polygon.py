@@ -1,0 +1,125 @@
+"""Polygons: planar, convex or not; the inside test is the seeds' crossing count.
+
+Each polygon is projected on the plane that drops its normal's dominant coordinate; a point is
+inside when a ray from it along +u' crosses the polygon's edges an odd number of times. A vertex on
+the ray counts as above it (v' >= 0), so a ray through a vertex or along an edge is counted once.
+Edges of all polygons live in one flat (CSR) table so the test runs over (ray, edge) pairs at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_DROP = {0: (1, 2), 1: (2, 0), 2: (0, 1)}  # kept (u, v) axes for each dropped axis
+
+
+def newell_normal(verts: np.ndarray) -> np.ndarray:
+    """Unnormalised area normal of a planar polygon (Newell's method), (3,)."""
+    nxt = np.roll(verts, -1, axis=0)
+    return np.cross(verts, nxt).sum(axis=0) / 2.0
+
+
+def is_convex(verts: np.ndarray, normal: np.ndarray) -> bool:
+    """True when every turn has the same sign about the normal (collinear runs allowed)."""
+    e = np.roll(verts, -1, axis=0) - verts
+    turns = np.cross(e, np.roll(e, -1, axis=0)) @ normal
+    scale = np.abs(turns).max()
+    return bool((turns >= -1e-12 * scale).all() or (turns <= 1e-12 * scale).all())
+
+
+def crossing_inside(pu, pv, ua, va, ub, vb, owner, count: int) -> np.ndarray:
+    """The seeds' crossing test over edge rows.
+
+    Edge row k goes from (ua, va) to (ub, vb), in the 2-D projection, and belongs to test
+    owner[k] in [0, count); (pu, pv) is that test's point (already gathered per edge row).
+    Returns a (count,) bool: an odd number of crossings of the +u' axis.
+    """
+    ua = ua - pu
+    ub = ub - pu
+    va = va - pv
+    vb = vb - pv
+    sa = va >= 0.0
+    sb = vb >= 0.0
+    straddle = sa != sb
+    both_right = (ua > 0.0) & (ub > 0.0)
+    one_right = (ua > 0.0) | (ub > 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_cross = ua - va * (ub - ua) / (vb - va)
+    crosses = straddle & (both_right | (one_right & (u_cross > 0.0)))
+    return (np.bincount(owner, weights=crosses, minlength=count).astype(np.int64) & 1) == 1
+
+
+@dataclass
+class Polygons:
+    """A set of polygons: plane, projection axes and the flat edge table."""
+
+    normal: np.ndarray  # (p, 3) unit flat normal
+    point: np.ndarray  # (p, 3) first vertex
+    axes: np.ndarray  # (p, 2) kept coordinate indices (u, v)
+    edge_start: np.ndarray  # (p,) first edge row
+    edge_count: np.ndarray  # (p,) number of edges (= vertices)
+    ua: np.ndarray  # (e,) edge start u
+    va: np.ndarray
+    ub: np.ndarray  # (e,) edge end u
+    vb: np.ndarray
+
+    @classmethod
+    def build(cls, polys: list[np.ndarray]) -> Polygons:
+        normals, points, axes, starts, counts = [], [], [], [], []
+        ua, va, ub, vb = [], [], [], []
+        row = 0
+        for verts in polys:
+            nrm = newell_normal(verts)
+            nrm = nrm / np.linalg.norm(nrm)
+            drop = int(np.argmax(np.abs(nrm)))
+            iu, iv = _DROP[drop]
+            nxt = np.roll(verts, -1, axis=0)
+            ua.append(verts[:, iu])
+            va.append(verts[:, iv])
+            ub.append(nxt[:, iu])
+            vb.append(nxt[:, iv])
+            normals.append(nrm)
+            points.append(verts[0])
+            axes.append((iu, iv))
+            starts.append(row)
+            counts.append(len(verts))
+            row += len(verts)
+        cat = (lambda a: np.concatenate(a)) if polys else (lambda a: np.zeros(0))
+        return cls(
+            np.array(normals).reshape(-1, 3),
+            np.array(points).reshape(-1, 3),
+            np.array(axes, dtype=np.int64).reshape(-1, 2),
+            np.array(starts, dtype=np.int64),
+            np.array(counts, dtype=np.int64),
+            cat(ua),
+            cat(va),
+            cat(ub),
+            cat(vb),
+        )
+
+    def intersect(self, idx: np.ndarray, o: np.ndarray, d: np.ndarray, tmin: float = 0.0):
+        """t > tmin where ray k meets polygon idx[k] inside its boundary; inf otherwise."""
+        k = idx.size
+        nrm = self.normal[idx]
+        denom = d[:, 0] * nrm[:, 0] + d[:, 1] * nrm[:, 1] + d[:, 2] * nrm[:, 2]
+        w = self.point[idx] - o
+        num = w[:, 0] * nrm[:, 0] + w[:, 1] * nrm[:, 1] + w[:, 2] * nrm[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / denom
+        ok = (denom != 0.0) & (t > tmin) & np.isfinite(t)
+        p = o + np.where(ok, t, 0.0)[:, None] * d
+        rows = np.arange(k)
+        ax = self.axes[idx]
+        pu = p[rows, ax[:, 0]]
+        pv = p[rows, ax[:, 1]]
+        counts = self.edge_count[idx]
+        owner = np.repeat(rows, counts)
+        first = np.repeat(self.edge_start[idx] - np.cumsum(counts) + counts, counts)
+        edge = first + np.arange(owner.size)
+        inside = crossing_inside(
+            pu[owner], pv[owner], self.ua[edge], self.va[edge], self.ub[edge], self.vb[edge],
+            owner, k,
+        )  # fmt: skip
+        return np.where(ok & inside, t, np.inf)

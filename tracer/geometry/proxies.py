@@ -1,0 +1,85 @@
+"""Closed triangle hulls that strictly contain analytic primitives, for Embree culling.
+
+Embree (float32) finds the nearest hull face along a ray; the primitive it belongs to is then
+intersected exactly in float64. A hull must contain its primitive even after float32 rounding,
+hence the small inflation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+INFLATE = 1e-4  # relative growth of every hull, far above float32's 6e-8 rounding
+
+
+def _unit_hull(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """An icosphere scaled so its faces lie outside the unit sphere (insphere radius 1)."""
+    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
+    v, f = np.asarray(ico.vertices, dtype=np.float64), np.asarray(ico.faces, dtype=np.int64)
+    tri = v[f]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    inradius = np.abs((tri[:, 0] * nrm).sum(axis=1)).min()
+    return v / inradius, f
+
+
+def sphere_hulls(center: np.ndarray, radius: np.ndarray, subdivisions: int = 1):
+    """(vertices (k·nv, 3), faces (k·nf, 3), owner (k·nf,)) for k spheres."""
+    uv, uf = _unit_hull(subdivisions)
+    k = center.shape[0]
+    r = radius * (1.0 + INFLATE) + INFLATE * 1e-2
+    verts = center[:, None, :] + r[:, None, None] * uv[None, :, :]
+    faces = uf[None, :, :] + (np.arange(k) * len(uv))[:, None, None]
+    owner = np.repeat(np.arange(k), len(uf))
+    return verts.reshape(-1, 3), faces.reshape(-1, 3), owner
+
+
+def cone_hulls(base, axis, height, r0, r1, sides: int = 12):
+    """Capped prisms of `sides` faces around each cone, lengthened and widened a little."""
+    k = base.shape[0]
+    helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(axis, e1)
+    ang = 2.0 * np.pi * np.arange(sides) / sides
+    grow = (1.0 + INFLATE) / np.cos(np.pi / sides)
+    pad = INFLATE * (height + np.maximum(r0, r1)) + 1e-6
+    ring = np.cos(ang)[None, :, None] * e1[:, None, :] + np.sin(ang)[None, :, None] * e2[:, None, :]
+    b = base - pad[:, None] * axis
+    a = base + (height + pad)[:, None] * axis
+    rb = (np.maximum(r0, 0.0) * grow + pad)[:, None, None]
+    ra = (np.maximum(r1, 0.0) * grow + pad)[:, None, None]
+    verts = np.concatenate([b[:, None] + rb * ring, a[:, None] + ra * ring], axis=1)
+    i = np.arange(sides)
+    j = (i + 1) % sides
+    side = np.concatenate([np.stack([i, j, j + sides], 1), np.stack([i, j + sides, i + sides], 1)])
+    cap0 = np.stack([np.zeros(sides - 2, int), i[1:-1], i[2:]], 1)
+    cap1 = cap0 + sides
+    uf = np.concatenate([side, cap0, cap1])
+    faces = uf[None] + (np.arange(k) * 2 * sides)[:, None, None]
+    owner = np.repeat(np.arange(k), len(uf))
+    return verts.reshape(-1, 3), faces.reshape(-1, 3), owner
+
+
+def polygon_hulls(polys: list[np.ndarray], normals: np.ndarray):
+    """Flat in-plane bounding rectangles (2 triangles each) of non-convex polygons."""
+    verts, faces, owner = [], [], []
+    for i, (p, n) in enumerate(zip(polys, normals, strict=True)):
+        e1 = p[1] - p[0]
+        e1 = e1 / np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        a, b = (p - p[0]) @ e1, (p - p[0]) @ e2
+        pad = INFLATE * max(np.ptp(a), np.ptp(b)) + 1e-6
+        lo_a, hi_a, lo_b, hi_b = a.min() - pad, a.max() + pad, b.min() - pad, b.max() + pad
+        corners = [p[0] + x * e1 + y * e2 for x, y in ((lo_a, lo_b), (hi_a, lo_b), (hi_a, hi_b),
+                                                        (lo_a, hi_b))]  # fmt: skip
+        base = 4 * i
+        verts.extend(corners)
+        faces.extend([(base, base + 1, base + 2), (base, base + 2, base + 3)])
+        owner.extend([i, i])
+    return (
+        np.array(verts, dtype=np.float64).reshape(-1, 3),
+        np.array(faces, dtype=np.int64).reshape(-1, 3),
+        np.array(owner, dtype=np.int64),
+    )

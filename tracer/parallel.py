@@ -1,0 +1,69 @@
+"""Rendering on all cores of one machine: a process pool, one World per process.
+
+Tiles are independent (the image never depends on tiling), so workers render whole tiles and the
+parent pastes them in. Each worker process builds the scene's World once, at start-up.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from .render import render_tile
+from .tiles import Rect, tile_grid
+from .whitted import new_stats
+
+_WORLD = None
+
+
+def _init(scene) -> None:
+    global _WORLD
+    from .world import World
+
+    _WORLD = World(scene)
+
+
+def _work(rect: Rect):
+    stats = new_stats()
+    start = time.perf_counter()
+    pixels = render_tile(_WORLD, rect, stats)
+    stats["seconds"] = time.perf_counter() - start
+    stats.update(_WORLD.geometry.counters.as_dict())
+    _WORLD.geometry.counters.__init__()  # counters are per tile from here on
+    return rect, pixels, stats
+
+
+def render_tiles(scene, tile_size: int = 64, workers: int | None = None) -> Iterator[tuple]:
+    """Yield (rect, pixels, stats) for every tile, in completion order."""
+    tiles = tile_grid(scene.image.width, scene.image.height, tile_size)
+    workers = workers or os.cpu_count() or 1
+    if workers == 1:
+        _init(scene)
+        yield from map(_work, tiles)
+        return
+    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
+    with ctx.Pool(workers, initializer=_init, initargs=(scene,)) as pool:
+        yield from pool.imap_unordered(_work, tiles, chunksize=1)
+
+
+def render_parallel(
+    scene,
+    tile_size: int = 64,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[np.ndarray, dict]:
+    """The whole image (h, w, 3) float32 and the summed stats."""
+    img = np.zeros((scene.image.height, scene.image.width, 3), dtype=np.float32)
+    total: dict = {}
+    n = len(tile_grid(scene.image.width, scene.image.height, tile_size))
+    for k, (rect, pixels, stats) in enumerate(render_tiles(scene, tile_size, workers), 1):
+        img[rect.y0 : rect.y1, rect.x0 : rect.x1] = pixels
+        for key, val in stats.items():
+            total[key] = total.get(key, 0) + val
+        if progress:
+            progress(k, n)
+    return img, total

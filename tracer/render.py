@@ -1,0 +1,48 @@
+"""render_tile: camera rays for a rectangle of pixels → samples → the tile's pixels."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .sampling import pixel_offsets
+from .tiles import Rect, as_rect
+from .whitted import new_stats, trace
+
+BATCH_SAMPLES = 1 << 16  # samples traced together; bounds memory, never changes the result
+
+
+def render_tile(world, rect: Rect | tuple[int, int, int, int], stats: dict | None = None):
+    """Linear RGB float32 (h, w, 3) of the pixels in rect = (x0, y0, x1, y1), half-open.
+
+    `stats`, when given, gets ray counts added (eye, shadow, reflected, refracted)."""
+    rect = as_rect(rect)
+    if not (0 <= rect.x0 < rect.x1 <= world.width and 0 <= rect.y0 < rect.y1 <= world.height):
+        raise ValueError(f"{rect} is not inside the {world.width}x{world.height} image")
+    stats = new_stats() if stats is None else stats
+    rows, cols = np.divmod(np.arange(rect.size), rect.width)
+    rows += rect.y0
+    cols += rect.x0
+    spp = world.spp
+    out = np.empty((rect.size, 3), dtype=np.float32)
+    step = max(1, BATCH_SAMPLES // spp)
+    for a in range(0, rect.size, step):
+        r, c = rows[a : a + step], cols[a : a + step]
+        sx, sy = pixel_offsets(world.seed, spp, r, c)
+        dirs = world.camera.directions(np.repeat(r, spp), np.repeat(c, spp), sx.ravel(), sy.ravel())
+        orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
+        rgb = trace(world, orig, dirs, stats).reshape(len(r), spp, 3)
+        acc = rgb[:, 0].copy()
+        for k in range(1, spp):  # a fixed order of additions per pixel
+            acc += rgb[:, k]
+        out[a : a + step] = acc / spp
+    return out.reshape(rect.height, rect.width, 3)
+
+
+def render_image(world, tile_size: int = 64, stats: dict | None = None) -> np.ndarray:
+    """The whole image, tile by tile, in this process."""
+    from .tiles import tile_grid
+
+    img = np.empty((world.height, world.width, 3), dtype=np.float32)
+    for t in tile_grid(world.width, world.height, tile_size):
+        img[t.y0 : t.y1, t.x0 : t.x1] = render_tile(world, t, stats)
+    return img

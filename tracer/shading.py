@@ -1,0 +1,91 @@
+"""Local illumination I = Ia + Idiff + Ispec with shadow rays, and the two secondary directions."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .vec import dot, max_abs
+
+SHADOW_BIAS = 1e-9  # occluders must lie this much (relative) short of the light
+
+
+def surface_color(world, mat: np.ndarray, p_local: np.ndarray) -> np.ndarray:
+    """The material colour, or its checker colour, at each point (k, 3)."""
+    m = world.materials
+    c = m.color[mat]
+    chk = m.checker[mat]
+    if chk.any():
+        pw = world.to_world(p_local[chk])
+        s = m.checker_size[mat[chk]][:, None]
+        cells = np.floor(pw / s).sum(axis=1).astype(np.int64)
+        odd = (cells & 1) == 1
+        c[np.flatnonzero(chk)[odd]] = m.checker_color[mat[chk][odd]]
+    return c
+
+
+def offset_origin(p: np.ndarray, ng: np.ndarray, toward: np.ndarray, eps: float) -> np.ndarray:
+    """p pushed off its surface along ng, to the side direction `toward` travels.
+
+    The push is relative to the point's magnitude (Embree traces in float32) and, in the scene's
+    normalised space, to the scene's size: no acne at any scale."""
+    side = np.where(dot(ng, toward) >= 0.0, 1.0, -1.0)
+    return p + (side * eps * np.maximum(1.0, max_abs(p)))[:, None] * ng
+
+
+def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict) -> np.ndarray:
+    """ka·C·ambient + Σ unshadowed lights [kd·C·max(0, N·L) + ks·max(0, R·V)^n]·light (k, 3).
+
+    n: unit shading normal facing against the ray d. No shadow ray is cast toward a light behind
+    the surface (N·L <= 0) or from a material with kd = ks = 0: such a light adds nothing."""
+    from .world import SPAWN_EPS
+
+    mats = world.materials
+    ka, kd, ks = mats.ka[s.mat], mats.kd[s.mat], mats.ks[s.mat]
+    shin = mats.shininess[s.mat]
+    out = (ka[:, None] * color) * world.ambient
+    lit_material = (kd > 0.0) | (ks > 0.0)
+    for j in range(len(world.light_pos)):
+        to_light = world.light_pos[j] - s.p
+        dist = np.sqrt(dot(to_light, to_light))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lvec = to_light / dist[:, None]
+        ndl = dot(n, lvec)
+        rows = np.flatnonzero(lit_material & (ndl > 0.0))
+        if rows.size == 0:
+            continue
+        lv = lvec[rows]
+        origin = offset_origin(s.p[rows], s.ng[rows], lv, SPAWN_EPS)
+        reach = world.light_pos[j] - origin
+        reach_d = np.sqrt(dot(reach, reach))
+        blocked = world.geometry.occluded(origin, lv, reach_d * (1.0 - SHADOW_BIAS), s.prim[rows])
+        stats["shadow"] += rows.size
+        rows = rows[~blocked]
+        lv = lvec[rows]
+        nd = ndl[rows]
+        nn = n[rows]
+        term = (kd[rows] * nd)[:, None] * color[rows]
+        spec = rows[ks[rows] > 0.0]
+        if spec.size:
+            sel = ks[rows] > 0.0
+            r = 2.0 * nd[sel][:, None] * nn[sel] - lv[sel]
+            rv = np.maximum(0.0, -dot(r, d[spec]))
+            term[sel] += (ks[spec] * rv ** shin[spec])[:, None]
+        out[rows] += term * world.light_color[j]
+    return out
+
+
+def reflect(d: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """D − 2(N·D)N."""
+    return d - (2.0 * dot(n, d))[:, None] * n
+
+
+def refract(d: np.ndarray, n: np.ndarray, eta: np.ndarray):
+    """Snell's law for unit d against unit n facing it (N·D < 0), relative index eta.
+
+    Returns (direction, tir): under total internal reflection the direction is the reflected one."""
+    cosi = -dot(n, d)
+    k = 1.0 - eta * eta * (1.0 - cosi * cosi)
+    tir = k < 0.0
+    t = eta[:, None] * d + (eta * cosi - np.sqrt(np.maximum(k, 0.0)))[:, None] * n
+    t = np.where(tir[:, None], reflect(d, n), t)
+    return t, tir

@@ -1,0 +1,42 @@
+"""Tiles: half-open pixel rectangles of the image, in row-major order."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Rect:
+    """Pixels x0 <= column < x1, y0 <= row < y1 (row 0 at the top)."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+    @property
+    def width(self) -> int:
+        return self.x1 - self.x0
+
+    @property
+    def height(self) -> int:
+        return self.y1 - self.y0
+
+    @property
+    def size(self) -> int:
+        return self.width * self.height
+
+
+def as_rect(rect: Rect | tuple[int, int, int, int]) -> Rect:
+    return rect if isinstance(rect, Rect) else Rect(*map(int, rect))
+
+
+def tile_grid(width: int, height: int, tile_size: int) -> list[Rect]:
+    """The image cut into tile_size × tile_size tiles (smaller at the right and bottom edges)."""
+    if tile_size < 1:
+        raise ValueError(f"tile_size must be >= 1, got {tile_size}")
+    return [
+        Rect(x, y, min(x + tile_size, width), min(y + tile_size, height))
+        for y in range(0, height, tile_size)
+        for x in range(0, width, tile_size)
+    ]

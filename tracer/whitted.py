@@ -1,0 +1,77 @@
+"""The seeds' raytrace(ray), as a bounded loop over depth on arrays of rays.
+
+color = local + kr·raytrace(reflected) + kt·raytrace(refracted) is unrolled: every generation of
+rays carries the product of the k's that led to it (`weight`) and the sample it belongs to; each
+generation adds weight × (local or background) to its sample. Children are appended reflected-first,
+so the order of additions per sample depends only on its own ray tree, never on the batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import shading
+from .vec import dot
+
+RAY_KINDS = ("eye", "shadow", "reflected", "refracted")
+
+
+def new_stats() -> dict:
+    return dict.fromkeys(RAY_KINDS, 0)
+
+
+def _accumulate(out: np.ndarray, sample: np.ndarray, rgb: np.ndarray) -> None:
+    n = len(out)
+    for c in range(3):
+        out[:, c] += np.bincount(sample, weights=rgb[:, c], minlength=n)
+
+
+def trace(world, o: np.ndarray, d: np.ndarray, stats: dict) -> np.ndarray:
+    """Radiance (n, 3) float64 of unit rays o + t·d (normalised space)."""
+    from .world import SPAWN_EPS
+
+    n = len(o)
+    out = np.zeros((n, 3))
+    sample = np.arange(n)  # which output row each ray adds to
+    weight = np.ones(n)  # product of kr / kt along the ray's path
+    origin = np.full(n, -1, np.int64)  # analytic primitive each ray leaves from
+    mats = world.materials
+    stats["eye"] += n
+    for depth in range(world.max_depth + 1):
+        if len(o) == 0:
+            break
+        hits = world.geometry.closest(o, d, origin)
+        miss = hits.kind == 0
+        if miss.any():
+            _accumulate(out, sample[miss], weight[miss][:, None] * world.background)
+        rows = np.flatnonzero(~miss)
+        if rows.size == 0:
+            break
+        dh = d[rows]
+        s = world.surface(hits, rows, o[rows], dh)
+        facing = np.where(dot(s.ns, dh) > 0.0, -1.0, 1.0)
+        nf = s.ns * facing[:, None]
+        color = shading.surface_color(world, s.mat, s.p)
+        _accumulate(
+            out, sample[rows], weight[rows][:, None] * shading.local(world, s, nf, dh, color, stats)
+        )
+        if depth == world.max_depth:
+            break
+        kr, kt = mats.kr[s.mat], mats.kt[s.mat]
+        w = weight[rows]
+        refl = np.flatnonzero(kr > 0.0)
+        refr = np.flatnonzero(kt > 0.0)
+        rd = shading.reflect(dh[refl], nf[refl])
+        entering = dot(s.ng[refr], dh[refr]) < 0.0
+        ior = mats.ior[s.mat[refr]]
+        td, _ = shading.refract(dh[refr], nf[refr], np.where(entering, 1.0 / ior, ior))
+        stats["reflected"] += refl.size
+        stats["refracted"] += refr.size
+        new_d = np.concatenate([rd, td])
+        both = np.concatenate([refl, refr])
+        o = shading.offset_origin(s.p[both], s.ng[both], new_d, SPAWN_EPS)
+        d = new_d
+        weight = np.concatenate([w[refl] * kr[refl], w[refr] * kt[refr]])
+        sample = sample[rows][both]
+        origin = s.prim[both]
+    return out

@@ -1,0 +1,314 @@
+"""A scene compiled for tracing: arrays in a normalised space, materials, lights, Embree scenes.
+
+Normalised space: x' = (x − centre) / scale, with the centre and half-size of the bounding box of
+the finite geometry. Everything Embree (float32) sees is then O(1) whatever the scene's scale or
+translation, so one set of relative epsilons serves scenes from 1e-4 to 1e6 wide and placed 1e5
+from the origin. Shading is invariant under this map except the checker, which is evaluated at the
+world-space point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .accel import Counters, EmbreeMesh, HullSet, neighbour_table
+from .camera import Camera
+from .geometry import cone as cone_geo
+from .geometry import proxies
+from .geometry import sphere as sphere_geo
+from .geometry.polygon import Polygons, is_convex, newell_normal
+from .intersect import CONE, PLANE, POLYGON, SPHERE, TRIANGLE, Geometry, Hits
+from .loaders.meshes import object_arrays
+from .vec import normalize
+
+SPAWN_EPS = 2e-5  # secondary/shadow origin offset along Ng, relative to max(1, |P'|) (normalised)
+
+
+@dataclass
+class Materials:
+    """Material table, one row per material (index = position in the scene's dict)."""
+
+    names: list[str]
+    color: np.ndarray  # (M, 3)
+    ka: np.ndarray  # (M,)
+    kd: np.ndarray
+    ks: np.ndarray
+    shininess: np.ndarray
+    kr: np.ndarray
+    kt: np.ndarray
+    ior: np.ndarray
+    checker: np.ndarray  # (M,) bool
+    checker_color: np.ndarray  # (M, 3)
+    checker_size: np.ndarray  # (M,)
+
+    @classmethod
+    def build(cls, materials: dict) -> Materials:
+        names = list(materials)
+        ms = [materials[k] for k in names]
+
+        def col(attr):
+            return np.array([getattr(m, attr) for m in ms], dtype=np.float64)
+
+        chk = [m.checker for m in ms]
+        return cls(
+            names,
+            col("color").reshape(-1, 3),
+            col("ka"),
+            col("kd"),
+            col("ks"),
+            col("shininess"),
+            col("kr"),
+            col("kt"),
+            col("ior"),
+            np.array([c is not None for c in chk], dtype=bool),
+            np.array([c.color if c else (0.0, 0.0, 0.0) for c in chk], dtype=np.float64).reshape(
+                -1, 3
+            ),
+            np.array([c.size if c else 1.0 for c in chk], dtype=np.float64),
+        )
+
+
+@dataclass
+class Surface:
+    """What shading needs at each hit: point, unit geometric and shading normals, material."""
+
+    p: np.ndarray  # (k, 3) normalised space
+    ng: np.ndarray  # (k, 3) outward geometric normal (as the primitive defines it)
+    ns: np.ndarray  # (k, 3) shading normal (interpolated for smooth triangles)
+    mat: np.ndarray  # (k,) material index
+    prim: np.ndarray  # (k,) analytic id (−1 for planes and triangles)
+
+
+class World:
+    """The prepared scene. Build once per process; render any number of tiles from it."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        img = scene.image
+        self.width, self.height = img.width, img.height
+        self.spp, self.max_depth, self.seed = img.spp, img.max_depth, img.seed
+        self.background = np.array(scene.background, dtype=np.float64)
+        self.ambient = np.array(scene.ambient, dtype=np.float64)
+        self.materials = Materials.build(scene.materials)
+        mat_index = {name: i for i, name in enumerate(self.materials.names)}
+        self._collect(scene, mat_index)
+        cam = scene.camera
+        self.camera = Camera.build(
+            self.to_local(np.array(cam.eye, dtype=np.float64)),
+            self.to_local(np.array(cam.look_at, dtype=np.float64)),
+            cam.up,
+            cam.fov_y_deg,
+            self.width,
+            self.height,
+        )
+        self.light_pos = self.to_local(
+            np.array([lt.position for lt in scene.lights], dtype=np.float64).reshape(-1, 3)
+        )
+        self.light_color = np.array([lt.color for lt in scene.lights], dtype=np.float64).reshape(
+            -1, 3
+        )
+        self.geometry = self._build_geometry()
+
+    # -- normalised space ---------------------------------------------------------------------
+    def to_local(self, x: np.ndarray) -> np.ndarray:
+        return (x - self.centre) / self.scale
+
+    def to_world(self, x: np.ndarray) -> np.ndarray:
+        return x * self.scale + self.centre
+
+    def _collect(self, scene, mat_index) -> None:
+        """Read every object into world-space lists; fix the normalisation from their bounds."""
+        planes, spheres, cones, polys, tris = [], [], [], [], []
+        lo, hi = [], []
+        for index, obj in enumerate(scene.objects):
+            m = mat_index[obj.material]
+            if obj.type == "plane":
+                planes.append((np.array(obj.point, float), np.array(obj.normal, float), m))
+            elif obj.type == "sphere":
+                c, r = np.array(obj.center, float), float(obj.radius)
+                spheres.append((c, r, m))
+                lo.append(c - r)
+                hi.append(c + r)
+            elif obj.type == "cone":
+                b, a = np.array(obj.base, float), np.array(obj.apex, float)
+                cones.append((b, float(obj.base_radius), a, float(obj.apex_radius), m))
+                rr = max(obj.base_radius, obj.apex_radius)
+                lo.append(np.minimum(a, b) - rr)
+                hi.append(np.maximum(a, b) + rr)
+            elif obj.type == "polygon":
+                v = np.array(obj.vertices, float)
+                polys.append((v, m))
+                lo.append(v.min(0))
+                hi.append(v.max(0))
+            else:
+                v, f, vn = object_arrays(scene, index)
+                tris.append((np.asarray(v, float), np.asarray(f, np.int64), vn, m))
+                if len(v):
+                    lo.append(v.min(0))
+                    hi.append(v.max(0))
+        if lo:
+            blo, bhi = np.min(lo, axis=0), np.max(hi, axis=0)
+            self.centre = (blo + bhi) / 2.0
+            self.scale = float(max((bhi - blo).max() / 2.0, 1e-300))
+        else:  # planes only: the camera's distance sets the scale
+            cam = scene.camera
+            self.centre = np.array(cam.look_at, dtype=np.float64)
+            self.scale = float(np.linalg.norm(np.subtract(cam.eye, cam.look_at)))
+        self._raw = (planes, spheres, cones, polys, tris)
+
+    def _build_geometry(self) -> Geometry:
+        planes, spheres, cones, polys, tris = self._raw
+        del self._raw
+        loc = self.to_local
+        # planes
+        pp = np.array([loc(p) for p, _, _ in planes]).reshape(-1, 3)
+        pn = normalize(np.array([n for _, n, _ in planes], float).reshape(-1, 3))
+        self.plane_mat = np.array([m for *_, m in planes], np.int64)
+        # spheres and cones
+        sc = np.array([loc(c) for c, _, _ in spheres]).reshape(-1, 3)
+        sr = np.array([r for _, r, _ in spheres], float) / self.scale
+        self.sphere_mat = np.array([m for *_, m in spheres], np.int64)
+        cb = np.array([loc(b) for b, *_ in cones]).reshape(-1, 3)
+        ca = np.array([loc(a) for _, _, a, _, _ in cones]).reshape(-1, 3)
+        axis = ca - cb
+        ch = np.linalg.norm(axis, axis=1)
+        axis = axis / np.where(ch > 0, ch, 1.0)[:, None]
+        r0 = np.array([c[1] for c in cones], float) / self.scale
+        r1 = np.array([c[3] for c in cones], float) / self.scale
+        slope = (r1 - r0) / np.where(ch > 0, ch, 1.0)
+        self.cone_mat = np.array([c[4] for c in cones], np.int64)
+        # polygons: convex ones become exact triangle fans, the rest keep the crossing test
+        concave, concave_mat = [], []
+        for v, m in polys:
+            v = loc(v)
+            nrm = newell_normal(v)
+            if is_convex(v, nrm):
+                k = len(v)
+                fan = np.stack([np.zeros(k - 2, int), np.arange(1, k - 1), np.arange(2, k)], 1)
+                tris.append((v, fan, None, m, True))
+            else:
+                concave.append(v)
+                concave_mat.append(m)
+        self.poly_mat = np.array(concave_mat, np.int64)
+        polyset = Polygons.build(concave)
+        # exact triangles
+        tv, tn, tmat, vsets = [], [], [], []
+        for entry in tris:
+            v, f, vn, m = entry[:4]
+            v = v if len(entry) == 5 else loc(v)  # fans are already local
+            corners = v[f]
+            ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+            area = np.linalg.norm(ng, axis=1)
+            good = area > 0.0  # zero-area triangles cannot be hit
+            corners, ng, f = corners[good], ng[good] / area[good][:, None], f[good]
+            tv.append(corners)
+            tn.append(ng)
+            tmat.append(np.full(len(f), m, np.int64))
+            vsets.append(normalize(np.asarray(vn, float)[f.ravel()]).reshape(-1, 3, 3)
+                         if vn is not None else np.repeat(ng[:, None, :], 3, axis=1))  # fmt: skip
+        if tv:
+            corners = np.concatenate(tv)
+            self.tri_ng = np.concatenate(tn)
+            self.tri_vn = np.concatenate(vsets)
+            self.tri_mat = np.concatenate(tmat)
+        else:
+            corners = np.zeros((0, 3, 3))
+            self.tri_ng = np.zeros((0, 3))
+            self.tri_vn = np.zeros((0, 3, 3))
+            self.tri_mat = np.zeros(0, np.int64)
+        counters = Counters()
+        exact = None
+        if len(corners):
+            exact = EmbreeMesh(corners.reshape(-1, 3), np.arange(3 * len(corners)).reshape(-1, 3))
+        geo = Geometry(
+            pp, pn, corners[:, 0].copy(), self.tri_ng, exact, sc, sr, cb, axis, ch, r0, slope,
+            polyset, None, counters,
+        )  # fmt: skip
+        geo.hulls = self._build_hulls(geo, concave, r1)
+        return geo
+
+    def _build_hulls(self, geo: Geometry, concave: list, r1: np.ndarray) -> HullSet | None:
+        parts_v, parts_f, parts_o, lo, hi = [], [], [], [], []
+        base_id, vbase = 0, 0
+        volumetric = []
+        groups = []
+        if geo.n_spheres:
+            groups.append(proxies.sphere_hulls(geo.sph_center, geo.sph_radius) + (True,))
+        if geo.n_cones:
+            groups.append(
+                proxies.cone_hulls(geo.cone_base, geo.cone_axis, geo.cone_height, geo.cone_r0, r1)
+                + (True,)
+            )
+        if concave:
+            groups.append(proxies.polygon_hulls(concave, geo.polys.normal) + (False,))
+        if not groups:
+            return None
+        for v, f, owner, vol in groups:
+            k = int(owner.max()) + 1
+            parts_v.append(v)
+            parts_f.append(f + vbase)
+            parts_o.append(owner + base_id)
+            tri = v[f]
+            lo_k = np.full((k, 3), np.inf)
+            hi_k = np.full((k, 3), -np.inf)
+            np.minimum.at(lo_k, owner, tri.min(axis=1))
+            np.maximum.at(hi_k, owner, tri.max(axis=1))
+            lo.append(lo_k)
+            hi.append(hi_k)
+            volumetric.append(np.full(k, vol))
+            base_id += k
+            vbase += len(v)
+        lo, hi = np.concatenate(lo), np.concatenate(hi)
+        volumetric = np.concatenate(volumetric)
+        start, nbr = neighbour_table(lo, hi, volumetric)
+        eye = self.camera.eye
+        eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
+        mesh = EmbreeMesh(np.concatenate(parts_v), np.concatenate(parts_f))
+        return HullSet(mesh, np.concatenate(parts_o), start, nbr, eye_prims)
+
+    # -- surfaces -----------------------------------------------------------------------------
+    def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:
+        """Surface data for the hit rays `rows` (rays o, d given for those rows)."""
+        geo = self.geometry
+        t = h.t[rows]
+        kind = h.kind[rows]
+        idx = h.idx[rows]
+        p = o + t[:, None] * d
+        k = len(rows)
+        ng = np.empty((k, 3))
+        mat = np.empty(k, np.int64)
+        prim = np.full(k, -1, np.int64)
+        m = kind == PLANE
+        ng[m] = geo.plane_normal[idx[m]]
+        mat[m] = self.plane_mat[idx[m]]
+        m = kind == TRIANGLE
+        f = idx[m]
+        ng[m] = self.tri_ng[f]
+        mat[m] = self.tri_mat[f]
+        m = kind == SPHERE
+        i = idx[m]
+        ng[m] = sphere_geo.normal(geo.sph_center[i], geo.sph_radius[i], p[m])
+        mat[m] = self.sphere_mat[i]
+        prim[m] = i
+        m = kind == CONE
+        i = idx[m]
+        ng[m] = cone_geo.normal(geo.cone_base[i], geo.cone_axis[i], geo.cone_slope[i],
+                                geo.cone_r0[i], p[m])  # fmt: skip
+        mat[m] = self.cone_mat[i]
+        prim[m] = i + geo.n_spheres
+        m = kind == POLYGON
+        i = idx[m]
+        ng[m] = geo.polys.normal[i]
+        mat[m] = self.poly_mat[i]
+        prim[m] = i + geo.n_spheres + geo.n_cones
+        ns = ng.copy()
+        m = kind == TRIANGLE
+        if m.any():
+            f = idx[m]
+            u = h.u[rows][m][:, None]
+            v = h.v[rows][m][:, None]
+            vn = self.tri_vn[f]
+            ns[m] = normalize((1.0 - u - v) * vn[:, 0] + u * vn[:, 1] + v * vn[:, 2])
+        return Surface(p, ng, ns, mat, prim)
