@@ -70,3 +70,18 @@ def transformed(doc: dict, scale: float = 1.0, shift=(0.0, 0.0, 0.0)) -> dict:
         if "vertices" in o:
             o["vertices"] = [tp(v) for v in o["vertices"]]
     return doc
+
+
+def one_scene(objects, materials, lights=None, camera=None, width=41, height=31, **image) -> dict:
+    """A minimal scene-v1 document around the given objects (white ambient, one white light)."""
+    return {
+        "format": "rayfarm/scene@1",
+        "camera": camera
+        or {"eye": [0, 0, 5], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": 40},
+        "image": {"width": width, "height": height, **image},
+        "background": [0.05, 0.05, 0.1],
+        "ambient": [1, 1, 1],
+        "lights": [{"type": "point", "position": [2, 3, 6]}] if lights is None else lights,
+        "materials": materials,
+        "objects": objects,
+    }

@@ -1,20 +1,21 @@
-"""Acceleration: Embree (float32 BVH) for triangles and for hulls around analytic primitives.
+"""Acceleration: one Embree (float32 BVH) scene over real triangles and hulls of analytic shapes.
 
-Two Embree scenes:
-- `exact`: real triangles (triangle sets, meshes, fans of convex polygons). Embree's hit is the
-  answer; t is refined in float64 on the hit triangle's plane.
-- `hulls`: closed triangle hulls around spheres and cones and flat rectangles around non-convex
+- Real triangles (triangle sets, meshes, fans of convex polygons): Embree's hit is the answer; t
+  is refined in float64 on the hit triangle's plane.
+- Hulls: closed triangle hulls around spheres and cones, flat rectangles around non-convex
   polygons. A hull hit only says "test this primitive": it is tested exactly in float64 and the ray
-  is traced on past the hull face until no hull face is left before the best hit (a bounded loop).
+  is traced on past the hull face until no face is left before the best hit (a bounded loop).
   Every primitive a ray meets has a hull face in front of the hit unless the ray starts inside the
   hull; those primitives (the hull neighbours of the primitive the ray leaves from, and the hulls
-  holding the eye) are tested up front. So the loop is exact, not a heuristic.
+  holding the eye) are tested up front. So the walk is exact, not a heuristic. A hull that overlaps
+  no other hull and no triangle ("isolated") holds no other surface, so a hit on its primitive
+  ends the walk without a second Embree call.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from embreex import rtcore_scene
@@ -73,18 +74,6 @@ class EmbreeMesh:
         return res >= 0
 
 
-@dataclass
-class HullSet:
-    """Hull faces in Embree plus what to test when one is hit."""
-
-    mesh: EmbreeMesh
-    owner: np.ndarray  # (faces,) analytic primitive id of each hull face
-    nbr_start: np.ndarray  # (prims + 1,) CSR of hulls overlapping each hull (self included)
-    nbr: np.ndarray
-    eye_prims: np.ndarray  # primitives whose hull may hold the eye
-    stats: Counters = field(default_factory=Counters)
-
-
 def overlap_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All (i, j), i != j, whose boxes [lo, hi] overlap: sort and sweep on x, then test y and z."""
     n = len(lo)
@@ -115,3 +104,28 @@ def neighbour_table(lo: np.ndarray, hi: np.ndarray, volumetric: np.ndarray):
     start = np.zeros(n + 1, dtype=np.int64)
     np.add.at(start, i + 1, 1)
     return np.cumsum(start), j.astype(np.int64)
+
+
+def touches_triangles(lo: np.ndarray, hi: np.ndarray, tlo: np.ndarray, thi: np.ndarray,
+                      budget: int = 20_000_000) -> np.ndarray:  # fmt: skip
+    """(k,) bool: box k overlaps some triangle box. Sort and sweep on x; a box whose candidate
+    list would blow the budget is answered True (the safe answer: "not isolated")."""
+    k = len(lo)
+    out = np.zeros(k, bool)
+    if len(tlo) == 0 or k == 0:
+        return out
+    order = np.argsort(tlo[:, 0], kind="stable")
+    txs = tlo[order, 0]
+    wmax = float((thi[:, 0] - tlo[:, 0]).max())
+    a = np.searchsorted(txs, lo[:, 0] - wmax, side="left")
+    b = np.searchsorted(txs, hi[:, 0], side="right")
+    cnt = b - a
+    over = np.cumsum(cnt) > budget
+    out[over] = True
+    live = np.flatnonzero(~over & (cnt > 0))
+    c = cnt[live]
+    box = np.repeat(live, c)
+    tri = order[np.repeat(a[live] - np.cumsum(c) + c, c) + np.arange(box.size)]
+    ok = ((tlo[tri] <= hi[box]) & (lo[box] <= thi[tri])).all(axis=1)
+    out[np.unique(box[ok])] = True
+    return out

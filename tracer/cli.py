@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--spp", type=_positive, help="samples per pixel")
     r.add_argument("--max-depth", type=_nonnegative, dest="max_depth")
     r.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, help="processes")
-    r.add_argument("--tile-size", type=_positive, default=32, dest="tile_size")
+    r.add_argument("--tile-size", type=_positive, default=64, dest="tile_size")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -5,11 +5,11 @@ All arrays are float64 in the scene's normalised space (see world.py); Embree se
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .accel import MAX_HULL_STEPS, RESTART, Counters, EmbreeMesh, HullSet
+from .accel import MAX_HULL_STEPS, RESTART, Counters, EmbreeMesh
 from .geometry import cone, plane, sphere
 from .geometry.polygon import Polygons
 from .vec import dot, max_abs
@@ -32,13 +32,17 @@ class Hits:
 
 @dataclass
 class Geometry:
-    """Every primitive, grouped by kind, plus the two Embree scenes."""
+    """Every primitive, grouped by kind, and one Embree scene over all of their faces.
+
+    Embree's faces [0, n_exact) are exact triangles (triangle sets, meshes, convex polygon fans);
+    faces from n_exact on are hull faces around analytic primitives (see accel.py). Analytic ids:
+    spheres [0, S), cones [S, S + C), non-convex polygons [S + C, ...).
+    """
 
     plane_point: np.ndarray  # (P, 3)
     plane_normal: np.ndarray  # (P, 3) unit
     tri_v0: np.ndarray  # (T, 3) first vertex of each exact triangle
     tri_ng: np.ndarray  # (T, 3) unit geometric normal
-    exact: EmbreeMesh | None
     sph_center: np.ndarray  # (S, 3)
     sph_radius: np.ndarray  # (S,)
     cone_base: np.ndarray  # (C, 3)
@@ -47,10 +51,19 @@ class Geometry:
     cone_r0: np.ndarray  # (C,)
     cone_slope: np.ndarray  # (C,)
     polys: Polygons  # non-convex polygons (convex ones are exact triangle fans)
-    hulls: HullSet | None
-    counters: Counters
+    embree: EmbreeMesh | None = None  # all faces: exact triangles, then hull faces
+    hull_owner: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # (H,)
+    nbr_start: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))  # CSR
+    nbr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    isolated: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # hull overlaps nothing
+    eye_prims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    counters: Counters = field(default_factory=Counters)
+    record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
-    # analytic ids: spheres [0, S), cones [S, S + C), polygons [S + C, ...)
+    @property
+    def n_exact(self) -> int:
+        return len(self.tri_v0)
+
     @property
     def n_spheres(self) -> int:
         return len(self.sph_radius)
@@ -58,6 +71,10 @@ class Geometry:
     @property
     def n_cones(self) -> int:
         return len(self.cone_height)
+
+    @property
+    def n_analytic(self) -> int:
+        return self.n_spheres + self.n_cones + len(self.polys.edge_count)
 
     def analytic_kind(self, g: np.ndarray) -> np.ndarray:
         s, c = self.n_spheres, self.n_cones
@@ -70,14 +87,16 @@ class Geometry:
     def test(self, g: np.ndarray, o: np.ndarray, d: np.ndarray) -> np.ndarray:
         """Exact t of ray k against analytic primitive g[k] (inf for a miss)."""
         self.counters.hull_tests += len(g)
-        t = np.full(len(g), np.inf)
         s, c = self.n_spheres, self.n_cones
+        if s == self.n_analytic:  # spheres only: no masks
+            return sphere.intersect(self.sph_center[g], self.sph_radius[g], o, d)
+        t = np.full(len(g), np.inf)
         m = g < s
-        if m.any():
+        if s and m.any():
             i = g[m]
             t[m] = sphere.intersect(self.sph_center[i], self.sph_radius[i], o[m], d[m])
         m = (g >= s) & (g < s + c)
-        if m.any():
+        if c and m.any():
             i = g[m] - s
             t[m] = cone.intersect(
                 self.cone_base[i], self.cone_axis[i], self.cone_height[i], self.cone_r0[i],
@@ -88,123 +107,185 @@ class Geometry:
             t[m] = self.polys.intersect(g[m] - s - c, o[m], d[m])
         return t
 
-    # -- closest hit -----------------------------------------------------------------------
-    def closest(self, o: np.ndarray, d: np.ndarray, origin: np.ndarray) -> Hits:
-        """Nearest hit along unit rays o + t·d, t > 0. origin (n,): analytic id the ray leaves
-        from (−1 for none), whose hull neighbours are tested up front."""
-        n = len(o)
-        h = Hits(np.full(n, np.inf), np.zeros(n, np.int8), np.full(n, -1, np.int64),
-                 np.zeros(n), np.zeros(n))  # fmt: skip
+    def _planes(self, o: np.ndarray, d: np.ndarray, h: Hits) -> None:
         for j in range(len(self.plane_point)):
             tj = plane.intersect(self.plane_point[j], self.plane_normal[j], o, d)
             better = tj < h.t
             h.t[better] = tj[better]
             h.kind[better] = PLANE
             h.idx[better] = j
-        if self.exact is not None:
-            tf, prim, u, v = self.exact.intersect(o, d, h.t, self.counters)
-            rows = np.flatnonzero(prim >= 0)
-            f = prim[rows]
-            ng = self.tri_ng[f]
-            t64 = dot(self.tri_v0[f] - o[rows], ng) / dot(d[rows], ng)  # float64 refinement
-            t64 = np.where(np.isfinite(t64) & (t64 > 0.0), t64, tf[rows].astype(np.float64))
-            better = t64 < h.t[rows]
-            rows, f = rows[better], f[better]
-            h.t[rows] = t64[better]
-            h.kind[rows] = TRIANGLE
-            h.idx[rows] = f
-            h.u[rows] = u[rows]
-            h.v[rows] = v[rows]
-        if self.hulls is not None:
-            self._closest_analytic(o, d, origin, h)
-        return h
 
-    def _take(self, h: Hits, rows: np.ndarray, g: np.ndarray, t: np.ndarray) -> None:
-        better = t < h.t[rows]
-        rows, g = rows[better], g[better]
-        h.t[rows] = t[better]
-        h.kind[rows] = self.analytic_kind(g)
-        h.idx[rows] = self.analytic_local(g)
+    def _refine(self, f: np.ndarray, o: np.ndarray, d: np.ndarray, t32: np.ndarray):
+        """float64 t of rays (o, d) on exact triangles f, from the triangle's plane."""
+        ng = self.tri_ng[f]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = dot(self.tri_v0[f] - o, ng) / dot(d, ng)
+        return np.where(np.isfinite(t) & (t > 0.0), t, t32)
 
-    def _upfront(self, o, d, origin):
-        """(rows, prims) pairs to test before the hull walk: hulls that may hold the origin."""
-        hs = self.hulls
+    def _upfront(self, origin: np.ndarray, outward: np.ndarray | None):
+        """(rows, prims) to test before the walk: every hull that may hold the ray's origin.
+
+        A ray leaving its primitive to the outside (outward) cannot meet it again: every analytic
+        primitive is convex seen from outside (sphere, the solid of a frustum) or flat."""
         rows = np.flatnonzero(origin >= 0)
         g = origin[rows]
-        cnt = hs.nbr_start[g + 1] - hs.nbr_start[g]
+        cnt = self.nbr_start[g + 1] - self.nbr_start[g]
         r = np.repeat(rows, cnt)
-        first = np.repeat(hs.nbr_start[g] - np.cumsum(cnt) + cnt, cnt)
-        p = hs.nbr[first + np.arange(r.size)]
-        if len(hs.eye_prims):
+        first = np.repeat(self.nbr_start[g] - np.cumsum(cnt) + cnt, cnt)
+        p = self.nbr[first + np.arange(r.size)]
+        if outward is not None:
+            keep = ~(outward[r] & (p == origin[r]))
+            r, p = r[keep], p[keep]
+        if len(self.eye_prims):
             eye_rows = np.flatnonzero(origin < 0)
-            r = np.concatenate([r, np.repeat(eye_rows, len(hs.eye_prims))])
-            p = np.concatenate([p, np.tile(hs.eye_prims, len(eye_rows))])
+            r = np.concatenate([r, np.repeat(eye_rows, len(self.eye_prims))])
+            p = np.concatenate([p, np.tile(self.eye_prims, len(eye_rows))])
         return r, p
 
-    def _closest_analytic(self, o, d, origin, h: Hits) -> None:
-        hs = self.hulls
-        r, p = self._upfront(o, d, origin)
-        if r.size:
-            t = self.test(p, o[r], d[r])
-            order = np.lexsort((t, r))  # per row, the smallest t first
-            r, p, t = r[order], p[order], t[order]
-            first = np.ones(r.size, bool)
-            first[1:] = r[1:] != r[:-1]
-            self._take(h, r[first], p[first], t[first])
-        rows = np.arange(len(o))
-        t_lo = np.zeros(len(o))
-        last = np.full(len(o), -1, np.int32)
-        for _ in range(MAX_HULL_STEPS):
+    def _take(self, h: Hits, rows: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Keep analytic hits that beat the current best; returns which did."""
+        better = t < h.t[rows]
+        r, gb = rows[better], g[better]
+        h.t[r] = t[better]
+        h.kind[r] = self.analytic_kind(gb)
+        h.idx[r] = self.analytic_local(gb)
+        return better
+
+    # -- closest hit -----------------------------------------------------------------------
+    def closest(
+        self, o: np.ndarray, d: np.ndarray, origin: np.ndarray, outward: np.ndarray | None = None
+    ) -> Hits:
+        """Nearest hit along unit rays o + t·d, t > 0. origin (n,): analytic id each ray leaves
+        from (−1 for none); the hulls that may hold it are tested up front. outward (n,) bool:
+        the ray leaves its primitive's outer side (optional: saves testing it again)."""
+        n = len(o)
+        if self.record is not None:
+            self.record.append(("closest", o.astype(np.float32), d.astype(np.float32), None))
+        h = Hits(np.full(n, np.inf), np.zeros(n, np.int8), np.full(n, -1, np.int64),
+                 np.zeros(n), np.zeros(n))  # fmt: skip
+        self._planes(o, d, h)
+        if self.n_analytic:
+            r, p = self._upfront(origin, outward)
+            if r.size:
+                t = self.test(p, o[r], d[r])
+                order = np.lexsort((t, r))  # per row, the smallest t first
+                r, p, t = r[order], p[order], t[order]
+                first = np.ones(r.size, bool)
+                first[1:] = r[1:] != r[:-1]
+                self._take(h, r[first], p[first], t[first])
+        if self.embree is None:
+            return h
+        n_exact = self.n_exact
+        rows = np.arange(n)
+        t_lo = np.zeros(n)
+        last = np.full(n, -1, np.int32)
+        for step_no in range(MAX_HULL_STEPS):
             if rows.size == 0:
-                return
-            oo = o[rows] + t_lo[:, None] * d[rows]
-            tf, face, _, _ = hs.mesh.intersect(oo, d[rows], h.t[rows] - t_lo, self.counters)
+                return h
+            oo = o[rows] + t_lo[:, None] * d[rows] if step_no else o
+            tf, face, u, v = self.embree.intersect(oo, d[rows], h.t[rows] - t_lo, self.counters)
             hit = face >= 0
-            rows, t_lo, tf, face, oo = rows[hit], t_lo[hit], tf[hit], face[hit], oo[hit]
-            g = hs.owner[face]
-            self._take(h, rows, g, self.test(g, o[rows], d[rows]))
-            step = RESTART * np.maximum(1.0, max_abs(oo)) * np.where(face == last[hit], 64, 1)
-            t_lo = t_lo + tf.astype(np.float64) + step
-            keep = t_lo < h.t[rows]
-            last = face[keep]
-            rows, t_lo = rows[keep], t_lo[keep]
+            rows, t_lo, tf, face, oo, last = (
+                rows[hit],
+                t_lo[hit],
+                tf[hit],
+                face[hit],
+                oo[hit],
+                last[hit],
+            )
+            exact = face < n_exact
+            if exact.any():  # the nearest face is a real triangle: this ray is done
+                r, f = rows[exact], face[exact]
+                t = self._refine(f, o[r], d[r], t_lo[exact] + tf[exact])
+                better = t < h.t[r]
+                r = r[better]
+                h.t[r] = t[better]
+                h.kind[r] = TRIANGLE
+                h.idx[r] = f[better]
+                h.u[r] = u[hit][exact][better]
+                h.v[r] = v[hit][exact][better]
+                hull = ~exact
+                rows, t_lo, tf, face, oo, last = (
+                    rows[hull],
+                    t_lo[hull],
+                    tf[hull],
+                    face[hull],
+                    oo[hull],
+                    last[hull],
+                )
+            g = self.hull_owner[face - n_exact]
+            took = self._take(h, rows, g, self.test(g, o[rows], d[rows]))
+            # an isolated hull holds no other surface: its primitive's hit is final
+            step = RESTART * np.maximum(1.0, max_abs(oo)) * np.where(face == last, 64, 1)
+            t_lo = t_lo + tf + step
+            keep = ~(took & self.isolated[g]) & (t_lo < h.t[rows])
+            rows, t_lo, last = rows[keep], t_lo[keep], face[keep]
         self.counters.hull_step_limit += rows.size
+        return h
 
     # -- occlusion ---------------------------------------------------------------------------
-    def occluded(self, o: np.ndarray, d: np.ndarray, dist: np.ndarray, origin: np.ndarray):
-        """True where anything lies on o + t·d for 0 < t < dist (shadow rays)."""
+    def occluded(
+        self,
+        o: np.ndarray,
+        d: np.ndarray,
+        dist: np.ndarray,
+        origin: np.ndarray,
+        outward: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """True where anything lies on o + t·d for 0 < t < dist (shadow rays); origin and
+        outward as for closest."""
         n = len(o)
+        if self.record is not None:
+            self.record.append(("occluded", o.astype(np.float32), d.astype(np.float32),
+                                dist.astype(np.float32)))  # fmt: skip
         blocked = np.zeros(n, bool)
         for j in range(len(self.plane_point)):
             blocked |= plane.intersect(self.plane_point[j], self.plane_normal[j], o, d) < dist
-        if self.exact is not None:
-            rows = np.flatnonzero(~blocked)
-            blocked[rows] = self.exact.occluded(o[rows], d[rows], dist[rows], self.counters)
-        if self.hulls is not None:
-            hs = self.hulls
-            r, p = self._upfront(o, d, origin)
+        if self.n_analytic:
+            r, p = self._upfront(origin, outward)
+            live = ~blocked[r]
+            r, p = r[live], p[live]
             if r.size:
-                live = ~blocked[r]
-                r, p = r[live], p[live]
-                hit = self.test(p, o[r], d[r]) < dist[r]
-                blocked[r[hit]] = True
-            rows = np.flatnonzero(~blocked)
-            t_lo = np.zeros(rows.size)
-            last = np.full(rows.size, -1, np.int32)
-            for _ in range(MAX_HULL_STEPS):
-                if rows.size == 0:
-                    break
-                oo = o[rows] + t_lo[:, None] * d[rows]
-                tf, face, _, _ = hs.mesh.intersect(oo, d[rows], dist[rows] - t_lo, self.counters)
-                hit = face >= 0
-                rows, t_lo, tf, face, oo = rows[hit], t_lo[hit], tf[hit], face[hit], oo[hit]
-                g = hs.owner[face]
-                inside = self.test(g, o[rows], d[rows]) < dist[rows]
-                blocked[rows[inside]] = True
-                step = RESTART * np.maximum(1.0, max_abs(oo)) * np.where(face == last[hit], 64, 1)
-                t_lo = t_lo + tf.astype(np.float64) + step
-                keep = ~inside & (t_lo < dist[rows])
-                last = face[keep]
-                rows, t_lo = rows[keep], t_lo[keep]
-            self.counters.hull_step_limit += rows.size
+                blocked[r[self.test(p, o[r], d[r]) < dist[r]]] = True
+        if self.embree is None:
+            return blocked
+        rows = np.flatnonzero(~blocked)
+        if len(self.hull_owner) == 0:  # triangles only: Embree's any-hit query answers
+            blocked[rows] = self.embree.occluded(o[rows], d[rows], dist[rows], self.counters)
+            return blocked
+        n_exact = self.n_exact
+        t_lo = np.zeros(rows.size)
+        last = np.full(rows.size, -1, np.int32)
+        for _ in range(MAX_HULL_STEPS):
+            if rows.size == 0:
+                return blocked
+            oo = o[rows] + t_lo[:, None] * d[rows]
+            tf, face, _, _ = self.embree.intersect(oo, d[rows], dist[rows] - t_lo, self.counters)
+            hit = face >= 0
+            rows, t_lo, tf, face, oo, last = (
+                rows[hit],
+                t_lo[hit],
+                tf[hit],
+                face[hit],
+                oo[hit],
+                last[hit],
+            )
+            hull = face >= n_exact
+            blocked[rows[~hull]] = True
+            rows, t_lo, tf, face, oo, last = (
+                rows[hull],
+                t_lo[hull],
+                tf[hull],
+                face[hull],
+                oo[hull],
+                last[hull],
+            )
+            g = self.hull_owner[face - n_exact]
+            inside = self.test(g, o[rows], d[rows]) < dist[rows]
+            blocked[rows[inside]] = True
+            step = RESTART * np.maximum(1.0, max_abs(oo)) * np.where(face == last, 64, 1)
+            t_lo = t_lo + tf + step
+            keep = ~inside & (t_lo < dist[rows])
+            rows, t_lo, last = rows[keep], t_lo[keep], face[keep]
+        self.counters.hull_step_limit += rows.size
         return blocked

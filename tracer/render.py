@@ -8,7 +8,7 @@ from .sampling import pixel_offsets
 from .tiles import Rect, as_rect
 from .whitted import new_stats, trace
 
-BATCH_SAMPLES = 1 << 16  # samples traced together; bounds memory, never changes the result
+BATCH_SAMPLES = 16384  # samples traced together; bounds memory, never changes the result
 
 
 def render_tile(world, rect: Rect | tuple[int, int, int, int], stats: dict | None = None):

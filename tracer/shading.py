@@ -28,8 +28,14 @@ def offset_origin(p: np.ndarray, ng: np.ndarray, toward: np.ndarray, eps: float)
 
     The push is relative to the point's magnitude (Embree traces in float32) and, in the scene's
     normalised space, to the scene's size: no acne at any scale."""
-    side = np.where(dot(ng, toward) >= 0.0, 1.0, -1.0)
-    return p + (side * eps * np.maximum(1.0, max_abs(p)))[:, None] * ng
+    return spawn(p, ng, toward, eps)[0]
+
+
+def spawn(p: np.ndarray, ng: np.ndarray, toward: np.ndarray, eps: float):
+    """(offset origin, outward): outward is True where `toward` leaves by ng's side."""
+    outward = dot(ng, toward) >= 0.0
+    side = np.where(outward, eps, -eps) * np.maximum(1.0, max_abs(p))
+    return p + side[:, None] * ng, outward
 
 
 def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict) -> np.ndarray:
@@ -54,10 +60,12 @@ def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
         if rows.size == 0:
             continue
         lv = lvec[rows]
-        origin = offset_origin(s.p[rows], s.ng[rows], lv, SPAWN_EPS)
+        origin, outward = spawn(s.p[rows], s.ng[rows], lv, SPAWN_EPS)
         reach = world.light_pos[j] - origin
         reach_d = np.sqrt(dot(reach, reach))
-        blocked = world.geometry.occluded(origin, lv, reach_d * (1.0 - SHADOW_BIAS), s.prim[rows])
+        blocked = world.geometry.occluded(
+            origin, lv, reach_d * (1.0 - SHADOW_BIAS), s.prim[rows], outward
+        )
         stats["shadow"] += rows.size
         rows = rows[~blocked]
         lv = lvec[rows]

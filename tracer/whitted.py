@@ -35,12 +35,13 @@ def trace(world, o: np.ndarray, d: np.ndarray, stats: dict) -> np.ndarray:
     sample = np.arange(n)  # which output row each ray adds to
     weight = np.ones(n)  # product of kr / kt along the ray's path
     origin = np.full(n, -1, np.int64)  # analytic primitive each ray leaves from
+    outward = None  # whether it leaves that primitive's outer side
     mats = world.materials
     stats["eye"] += n
     for depth in range(world.max_depth + 1):
         if len(o) == 0:
             break
-        hits = world.geometry.closest(o, d, origin)
+        hits = world.geometry.closest(o, d, origin, outward)
         miss = hits.kind == 0
         if miss.any():
             _accumulate(out, sample[miss], weight[miss][:, None] * world.background)
@@ -69,7 +70,7 @@ def trace(world, o: np.ndarray, d: np.ndarray, stats: dict) -> np.ndarray:
         stats["refracted"] += refr.size
         new_d = np.concatenate([rd, td])
         both = np.concatenate([refl, refr])
-        o = shading.offset_origin(s.p[both], s.ng[both], new_d, SPAWN_EPS)
+        o, outward = shading.spawn(s.p[both], s.ng[both], new_d, SPAWN_EPS)
         d = new_d
         weight = np.concatenate([w[refl] * kr[refl], w[refr] * kt[refr]])
         sample = sample[rows][both]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .accel import Counters, EmbreeMesh, HullSet, neighbour_table
+from .accel import EmbreeMesh, neighbour_table, overlap_pairs, touches_triangles
 from .camera import Camera
 from .geometry import cone as cone_geo
 from .geometry import proxies
@@ -218,18 +218,20 @@ class World:
             self.tri_ng = np.zeros((0, 3))
             self.tri_vn = np.zeros((0, 3, 3))
             self.tri_mat = np.zeros(0, np.int64)
-        counters = Counters()
-        exact = None
-        if len(corners):
-            exact = EmbreeMesh(corners.reshape(-1, 3), np.arange(3 * len(corners)).reshape(-1, 3))
         geo = Geometry(
-            pp, pn, corners[:, 0].copy(), self.tri_ng, exact, sc, sr, cb, axis, ch, r0, slope,
-            polyset, None, counters,
-        )  # fmt: skip
-        geo.hulls = self._build_hulls(geo, concave, r1)
+            pp, pn, corners[:, 0].copy(), self.tri_ng, sc, sr, cb, axis, ch, r0, slope, polyset
+        )
+        hull_v, hull_f = self._build_hulls(geo, concave, r1, corners)
+        verts = np.concatenate([corners.reshape(-1, 3), hull_v])
+        faces = np.concatenate(
+            [np.arange(3 * len(corners)).reshape(-1, 3), hull_f + 3 * len(corners)]
+        )
+        if len(faces):
+            geo.embree = EmbreeMesh(verts, faces)
         return geo
 
-    def _build_hulls(self, geo: Geometry, concave: list, r1: np.ndarray) -> HullSet | None:
+    def _build_hulls(self, geo: Geometry, concave: list, r1: np.ndarray, corners: np.ndarray):
+        """Fill geo's hull tables; return the hull mesh (vertices, faces)."""
         parts_v, parts_f, parts_o, lo, hi = [], [], [], [], []
         base_id, vbase = 0, 0
         volumetric = []
@@ -244,7 +246,7 @@ class World:
         if concave:
             groups.append(proxies.polygon_hulls(concave, geo.polys.normal) + (False,))
         if not groups:
-            return None
+            return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
         for v, f, owner, vol in groups:
             k = int(owner.max()) + 1
             parts_v.append(v)
@@ -262,11 +264,19 @@ class World:
             vbase += len(v)
         lo, hi = np.concatenate(lo), np.concatenate(hi)
         volumetric = np.concatenate(volumetric)
-        start, nbr = neighbour_table(lo, hi, volumetric)
+        geo.nbr_start, geo.nbr = neighbour_table(lo, hi, volumetric)
+        i, _ = overlap_pairs(lo, hi)
+        alone = np.ones(len(lo), bool)
+        alone[i] = False
+        geo.isolated = (
+            alone
+            & volumetric
+            & ~touches_triangles(lo, hi, corners.min(axis=1), corners.max(axis=1))
+        )
         eye = self.camera.eye
-        eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
-        mesh = EmbreeMesh(np.concatenate(parts_v), np.concatenate(parts_f))
-        return HullSet(mesh, np.concatenate(parts_o), start, nbr, eye_prims)
+        geo.eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
+        geo.hull_owner = np.concatenate(parts_o)
+        return np.concatenate(parts_v), np.concatenate(parts_f)
 
     # -- surfaces -----------------------------------------------------------------------------
     def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:

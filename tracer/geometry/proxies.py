@@ -11,6 +11,8 @@ import numpy as np
 import trimesh
 
 INFLATE = 1e-4  # relative growth of every hull, far above float32's 6e-8 rounding
+SPHERE_SUBDIVISIONS = 1  # icosphere level of sphere hulls: 0 → 20 faces, 1 → 80, 2 → 320
+CONE_SIDES = 12  # prism sides of cone hulls
 
 
 def _unit_hull(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
@@ -24,9 +26,9 @@ def _unit_hull(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     return v / inradius, f
 
 
-def sphere_hulls(center: np.ndarray, radius: np.ndarray, subdivisions: int = 1):
+def sphere_hulls(center: np.ndarray, radius: np.ndarray, subdivisions: int | None = None):
     """(vertices (k·nv, 3), faces (k·nf, 3), owner (k·nf,)) for k spheres."""
-    uv, uf = _unit_hull(subdivisions)
+    uv, uf = _unit_hull(SPHERE_SUBDIVISIONS if subdivisions is None else subdivisions)
     k = center.shape[0]
     r = radius * (1.0 + INFLATE) + INFLATE * 1e-2
     verts = center[:, None, :] + r[:, None, None] * uv[None, :, :]
@@ -35,8 +37,9 @@ def sphere_hulls(center: np.ndarray, radius: np.ndarray, subdivisions: int = 1):
     return verts.reshape(-1, 3), faces.reshape(-1, 3), owner
 
 
-def cone_hulls(base, axis, height, r0, r1, sides: int = 12):
+def cone_hulls(base, axis, height, r0, r1, sides: int | None = None):
     """Capped prisms of `sides` faces around each cone, lengthened and widened a little."""
+    sides = CONE_SIDES if sides is None else sides
     k = base.shape[0]
     helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     e1 = np.cross(axis, helper)
