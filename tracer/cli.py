@@ -1,4 +1,4 @@
-"""The `rayfarm` command line. `rayfarm render` renders on this machine, without Redis."""
+"""`rayfarm render`: renders on this machine, without Redis (the farm's commands: service.cli)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,11 @@ def _nonnegative(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rayfarm", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    add_render_command(parser.add_subparsers(dest="command", required=True))
+    return parser
+
+
+def add_render_command(sub) -> None:
     r = sub.add_parser("render", help="render a scene on this machine, on all cores")
     r.add_argument("scene", help="scene document (.json, .yaml)")
     r.add_argument("-o", "--output", required=True, help="output image, .png or .exr")
@@ -36,7 +40,6 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, help="processes")
     r.add_argument("--tile-size", type=_positive, default=64, dest="tile_size")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
-    return parser
 
 
 def cmd_render(args) -> int:
@@ -106,9 +109,7 @@ def cmd_render(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command == "render":
-        return cmd_render(args)
-    return 2
+    return cmd_render(args)
 
 
 if __name__ == "__main__":

@@ -332,6 +332,7 @@ class Polygon(BaseModel):
     @model_validator(mode="after")
     def _check(self) -> "Polygon":
         pts = np.asarray(self.vertices, dtype=np.float64)
+        pts = pts - pts.mean(0)  # centred: a small polygon far from the origin keeps its area
         extent = float(np.abs(pts).max())
         if extent == 0.0:
             raise _semantic([("vertices", "polygon is degenerate: all vertices coincide")])

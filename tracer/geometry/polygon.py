@@ -17,6 +17,7 @@ _DROP = {0: (1, 2), 1: (2, 0), 2: (0, 1)}  # kept (u, v) axes for each dropped a
 
 def newell_normal(verts: np.ndarray) -> np.ndarray:
     """Unnormalised area normal of a planar polygon (Newell's method), (3,)."""
+    verts = verts - verts.mean(axis=0)  # centred: no cancellation far from the origin
     nxt = np.roll(verts, -1, axis=0)
     return np.cross(verts, nxt).sum(axis=0) / 2.0
 

@@ -1,0 +1,176 @@
+"""The worker: take a tile, render it, commit it exactly once; repeat until told to stop.
+
+CPU-bound rendering runs on the main thread; a daemon thread renews the tile's lease and writes
+the heartbeat, so a long render never lets the lease lapse (numpy and Embree release the GIL).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import redis
+
+from tracer.render import render_tile
+from tracer.whitted import RAY_KINDS, new_stats
+
+from .queue import Queue, Tile
+from .scene_cache import SceneCache
+
+log = logging.getLogger("rayfarm.worker")
+
+
+@dataclass
+class WorkerConfig:
+    lease_ms: int = 30_000  # a tile idle this long is taken by another worker
+    heartbeat_s: float = 2.0  # heartbeat and lease-renewal period
+    max_deliveries: int = 5  # a tile delivered more often goes to the dead-letter stream
+    poll_s: float = 0.25  # idle wait between looks for work
+    name: str | None = None  # consumer name; default host-pid
+
+
+class Worker:
+    def __init__(self, queue: Queue, config: WorkerConfig | None = None):
+        self.q = queue
+        self.cfg = config or WorkerConfig()
+        self.host = socket.gethostname()
+        self.id = self.cfg.name or f"{self.host}-{os.getpid()}"
+        self.scenes = SceneCache(queue)
+        self.current: Tile | None = None
+        self.lease_lost = False
+        self.tiles_done = 0
+        self.rays = 0
+        self.busy_s = 0.0
+        self.started = time.time()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._last_reclaim = 0.0
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def stop(self, *_args) -> None:
+        """Finish the current tile, then exit (SIGTERM, SIGINT)."""
+        self._stop.set()
+
+    def install_signal_handlers(self) -> None:
+        signal.signal(signal.SIGTERM, self.stop)
+        signal.signal(signal.SIGINT, self.stop)
+
+    def run(self, max_tiles: int | None = None) -> None:
+        beat = threading.Thread(target=self._beat_loop, name="heartbeat", daemon=True)
+        self._beat()
+        beat.start()
+        log.info("worker %s started", self.id)
+        done = 0
+        try:
+            while not self._stop.is_set():
+                try:
+                    tile = self.next_tile()
+                    if tile is None:
+                        self._stop.wait(self.cfg.poll_s)
+                        continue
+                    self.process(tile)
+                except redis.ConnectionError:  # Redis restarting: leases outlive a short outage
+                    log.warning("Redis unreachable; retrying", exc_info=True)
+                    with self._lock:
+                        self.current = None
+                    self._stop.wait(1.0)
+                    continue
+                done += 1
+                if max_tiles is not None and done >= max_tiles:
+                    break
+        finally:
+            self._stop.set()
+            self.q.worker_gone(self.id)
+            log.info("worker %s stopped after %d tiles", self.id, self.tiles_done)
+
+    # -- one tile --------------------------------------------------------------------------------
+    def next_tile(self) -> Tile | None:
+        jobs = self.q.active_jobs()
+        if not jobs:
+            return None
+        tile = self.q.take_new(self.id, jobs)
+        if tile is None and time.monotonic() - self._last_reclaim > self.cfg.lease_ms / 4000:
+            self._last_reclaim = time.monotonic()
+            while True:
+                tile = self.q.take_expired(self.id, jobs, self.cfg.lease_ms)
+                if tile is None or tile.deliveries <= self.cfg.max_deliveries:
+                    break
+                msg = (f"tile {tile.tile} {tile.rect} was delivered {tile.deliveries} times "
+                       f"without a result: its worker died each time")  # fmt: skip
+                log.error("job %s: %s", tile.job, msg)
+                self.q.dead_letter(tile, self.id, msg)
+        return tile
+
+    def process(self, tile: Tile) -> str:
+        """Render and commit one tile; returns the commit outcome."""
+        with self._lock:
+            self.current, self.lease_lost = tile, False
+        _fault_hook(tile)
+        start = time.perf_counter()
+        try:
+            world = self.scenes.get(tile.scene)
+            stats = new_stats()
+            pixels = render_tile(world, tile.rect, stats)
+        except redis.RedisError:
+            raise
+        except Exception as exc:  # a scene that cannot render fails its job, not the worker
+            log.exception("job %s tile %d failed", tile.job, tile.tile)
+            self.q.dead_letter(tile, self.id, f"tile {tile.tile} {tile.rect}: {exc}")
+            with self._lock:
+                self.current = None
+            return "failed"
+        seconds = time.perf_counter() - start
+        rays = int(sum(stats[k] for k in RAY_KINDS))
+        data = np.ascontiguousarray(pixels, dtype="<f4").tobytes()
+        with self._lock:  # no renewal may run between the commit and forgetting the tile
+            outcome = self.q.commit(tile, self.id, data, rays, seconds)
+            self.current = None
+        if outcome == "committed":
+            self.tiles_done += 1
+            self.rays += rays
+            self.busy_s += seconds
+        else:
+            log.info("job %s tile %d: result %s, discarded", tile.job, tile.tile, outcome)
+        return outcome
+
+    # -- heartbeat and lease ---------------------------------------------------------------------
+    def _beat(self) -> None:
+        with self._lock:
+            tile = self.current
+            if tile is not None and not self.q.renew(tile, self.id):
+                self.lease_lost = True
+        self.q.heartbeat(
+            self.id,
+            {
+                "host": self.host,
+                "pid": os.getpid(),
+                "started_at": repr(self.started),
+                "current": f"{tile.job}:{tile.tile}" if tile else "",
+                "tiles_done": self.tiles_done,
+                "rays": self.rays,
+                "busy_s": repr(self.busy_s),
+                "rays_per_s": repr(self.rays / self.busy_s if self.busy_s else 0.0),
+            },
+            ttl_s=3 * self.cfg.heartbeat_s,
+        )
+
+    def _beat_loop(self) -> None:
+        while not self._stop.wait(self.cfg.heartbeat_s):
+            try:
+                self._beat()
+            except Exception:  # Redis restarting: keep trying; the lease may lapse meanwhile
+                log.warning("heartbeat failed", exc_info=True)
+
+
+def _fault_hook(tile: Tile) -> None:
+    """Test hook: RAYFARM_FAULT=crash:<tile> makes this process die on that tile (kill -9
+    style), so tests can prove dead-lettering with a real crashing worker."""
+    fault = os.environ.get("RAYFARM_FAULT", "")
+    if fault.startswith("crash:") and str(tile.tile) == fault.split(":", 1)[1]:
+        os._exit(70)
