@@ -124,6 +124,35 @@ def floor_scene(world: world_mod.World) -> tuple[Any, Any, dict[str, int]]:
     return scene, mesh, counts
 
 
+def count_upfront(geo: Any) -> list[int]:
+    """Count the (ray, primitive) pairs the tracer tests up front (hulls that may hold a ray's
+    origin) by wrapping this Geometry instance's `_upfront`; returns a one-element list that
+    accumulates. Left alone (stays [0]) if the Geometry has no such method."""
+    total = [0]
+    inner = getattr(geo, "_upfront", None)
+    if inner is None:
+        return total
+
+    def counted(*args: Any, **kw: Any) -> Any:
+        rows, prims = inner(*args, **kw)
+        total[0] += len(rows)
+        return rows, prims
+
+    geo._upfront = counted
+    return total
+
+
+def neighbour_stats(geo: Any) -> tuple[float, int] | None:
+    """(mean, max) hull neighbours per sphere (itself included), from the Geometry's CSR."""
+    start = getattr(geo, "nbr_start", None)
+    if start is None and getattr(geo, "hulls", None) is not None:
+        start = geo.hulls.nbr_start
+    if start is None or geo.n_spheres == 0:
+        return None
+    cnt = np.diff(np.asarray(start))[: geo.n_spheres]
+    return float(cnt.mean()), int(cnt.max())
+
+
 # --- the measurement ----------------------------------------------------------------------------
 def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
     """Render a loaded tracer Scene tile by tile, replaying each tile's rays; the numbers."""
@@ -131,6 +160,7 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
     floor, _mesh, faces = floor_scene(world)
     geo = world.geometry
     geo.counters.__init__()
+    upfront = count_upfront(geo)
     stats = new_stats()
     render_s = floor_s = closest_s = occluded_s = 0.0
     n_closest = n_occluded = closest_hits = occluded_hits = 0
@@ -187,6 +217,8 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
         "embree_s": c.embree_s,
         "embree_rays": c.embree_rays,
         "hull_tests": c.hull_tests,
+        "upfront_pairs": upfront[0],
+        "neighbours_mean_max": neighbour_stats(geo),
         "hull_step_limit": c.hull_step_limit,
         "outside_embree_share": 1.0 - c.embree_s / render_s if render_s > 0 else None,
         "tracer_stats": stats,
@@ -231,6 +263,7 @@ def print_floor(r: dict[str, Any]) -> None:
         ("  embree_rays / logical ray", f"{r['embree_rays'] / r['rays_total']:.2f}"),
         ("  tracer embree_s / floor", f"{r['embree_s'] / r['floor_s']:.2f}"),
         ("hull_tests / logical ray", f"{r['hull_tests'] / r['rays_total']:.2f}"),
+        ("  up-front (ray, hull) pairs / ray", f"{r['upfront_pairs'] / r['rays_total']:.2f}"),
         ("share outside Embree, 1 - embree_s/render_s", f"{r['outside_embree_share']:.1%}"),
     ]
     for name, val in rows:

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from floor import count_upfront, neighbour_stats
 
 from tracer.geometry import proxies
 from tracer.render import render_tile
@@ -59,6 +60,7 @@ def measure_level(scene: Any, level: int, tile: int = TILE) -> tuple[dict[str, A
         proxies.SPHERE_SUBDIVISIONS = saved
     geo = world.geometry
     geo.counters.__init__()
+    upfront = count_upfront(geo)
     stats = new_stats()
     img = np.empty((world.height, world.width, 3), dtype=np.float32)
     render_s = 0.0
@@ -82,6 +84,9 @@ def measure_level(scene: Any, level: int, tile: int = TILE) -> tuple[dict[str, A
         "embree_s": c.embree_s,
         "hull_tests": c.hull_tests,
         "hull_step_limit": c.hull_step_limit,
+        "upfront_pairs": upfront[0],
+        "neighbours_mean_max": neighbour_stats(geo),
+        "upfront_per_ray": upfront[0] / max(logical, 1),
         "embree_rays_per_ray": c.embree_rays / max(logical, 1),
         "hull_tests_per_ray": c.hull_tests / max(logical, 1),
     }, img
@@ -113,11 +118,16 @@ def measure_scene(name: str, scene: Any, levels: tuple[int, ...]) -> dict[str, A
     }
 
 
+def _nbrs(mm: tuple[float, int] | None) -> str:
+    return "n/a" if mm is None else f"{mm[0]:.1f}/{mm[1]:,}"
+
+
 def print_hulls(res: dict[str, Any]) -> None:
     """One table per scene."""
     head = (
         f"{'subdiv':>6}{'faces':>6}{'build s':>9}{'render s':>10}{'embree s':>10}"
-        f"{'logical rays':>14}{'embree/ray':>12}{'tests/ray':>11}{'max |d|':>9}"
+        f"{'logical rays':>14}{'embree/ray':>12}{'tests/ray':>11}{'upfront/ray':>13}"
+        f"{'nbrs mean/max':>15}{'max |d|':>9}"
     )
     for s in res["scenes"]:
         print(
@@ -129,7 +139,8 @@ def print_hulls(res: dict[str, Any]) -> None:
             print(
                 f"{r['level']:>6}{r['hull_faces']:>6}{r['build_s']:>9.2f}{r['render_s']:>10.2f}"
                 f"{r['embree_s']:>10.2f}{r['logical_rays']:>14,}{r['embree_rays_per_ray']:>12.2f}"
-                f"{r['hull_tests_per_ray']:>11.2f}{r['max_abs_diff']:>9.2g}"
+                f"{r['hull_tests_per_ray']:>11.2f}{r['upfront_per_ray']:>13.2f}"
+                f"{_nbrs(r['neighbours_mean_max']):>15}{r['max_abs_diff']:>9.2g}"
             )
         bad = [r for r in s["rows"] if r["max_abs_diff"] > 0]
         ref = s["rows"][0]["reference_level"]

@@ -8,6 +8,12 @@ process run, one after the other, with every core; the table gives their ratio.
     python bench/run.py --width 320 --height 256 --spp 2 # a quick check
     python bench/run.py --skip-povray
     python bench/run.py --preview                        # also bench/results/seeds_pov_small.png
+    python bench/run.py --floor-full                     # Embree floor at the full size too
+    python bench/run.py --hulls                          # also the hull-options tables
+
+After the side-by-side table come the Embree floor (bench/floor.py: rayfarm's own rays replayed
+through Embree alone, in this process, by default at half the width and height) and, with
+--hulls, the hull-options tables (bench/hulls.py). docs/benchmarks.md has measured tables.
 
 Memory, both polled from /proc every 0.2 s (see bench/measure.py): "peak RSS tree" is the largest
 sum of VmRSS over the child and all its descendants (shared pages counted in each process, spikes
@@ -119,13 +125,23 @@ def run_rayfarm(scene: Path, out_exr: Path, spp: int, workers: int) -> dict[str,
     return result
 
 
-# --- Embree floor (placeholder) -------------------------------------------------------------------
+# --- Embree floor --------------------------------------------------------------------------------
 def embree_floor(scene: Path, width: int, height: int, spp: int) -> dict[str, Any] | None:
     """The same rays traced by Embree alone with no shading: the floor under rayfarm's time.
 
-    Placeholder for another engineer: return {"wall_s": ..., "rays_total": ...} once written.
+    bench/floor.py, in this process (single-threaded, so at the size given, normally a reduced
+    one): {"wall_s": floor seconds, "rays_total": logical rays, "render_s": rayfarm's single
+    process render time, "ratio": render_s / wall_s, ...}; {"error": ...} if it fails.
     """
-    return None
+    try:
+        from floor import embree_floor as measure
+    except ImportError as err:
+        return {"error": f"cannot import bench/floor.py: {err}"}
+    print(f"Embree floor: {width}x{height}, spp {spp}, one process ...", flush=True)
+    try:
+        return measure(scene, width, height, spp)
+    except Exception as err:  # the side-by-side table is still worth printing
+        return {"error": f"{type(err).__name__}: {err}"}
 
 
 # --- the table -----------------------------------------------------------------------------------
@@ -167,8 +183,6 @@ def print_table(res: dict[str, Any]) -> None:
     print(f"{'':22}{'rayfarm':>14}{'POV-Ray':>14}{'rayfarm/POV':>13}")
     for name, a, b, spec in rows:
         print(f"{name:22}{_fmt(a, spec):>14}{_fmt(b, spec):>14}{_ratio(a, b):>13}")
-    if res.get("embree_floor"):
-        print(f"{'Embree floor (s)':22}{_fmt(res['embree_floor'].get('wall_s'), '.2f'):>14}")
     if rf.get("error"):
         print(f"\nrayfarm: {rf['error'].strip()}")
     if pov.get("error"):
@@ -195,6 +209,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-povray", action="store_true")
     ap.add_argument("--skip-rayfarm", action="store_true")
     ap.add_argument("--preview", action="store_true", help="also write seeds_pov_small.png")
+    ap.add_argument("--skip-floor", action="store_true", help="no Embree-floor table")
+    ap.add_argument(
+        "--floor-full",
+        action="store_true",
+        help="Embree floor at the workload's size (default: half its width and height)",
+    )
+    ap.add_argument("--hulls", action="store_true", help="also the hull-options tables (~2 min)")
     ap.add_argument("--work-dir", type=Path, default=ROOT / "out" / "bench")
     ap.add_argument("--json", type=Path, default=RESULTS / "seeds.json")
     args = ap.parse_args(argv)
@@ -244,10 +265,26 @@ def main(argv: list[str] | None = None) -> int:
             if args.preview:
                 print(f"POV-Ray preview: {render_preview(work)}")
 
-    # Embree floor: filled in by another engineer (see embree_floor above).
-    res["embree_floor"] = embree_floor(scene, args.width, args.height, args.spp)
+    if not args.skip_floor:
+        div = 1 if args.floor_full else 2
+        fw, fh = max(args.width // div, 1), max(args.height // div, 1)
+        res["embree_floor"] = embree_floor(scene, fw, fh, args.spp)
+    if args.hulls:
+        from hulls import print_hulls, run_hulls
+
+        print("hull options ...", flush=True)
+        res["hulls"] = run_hulls()
 
     print_table(res)
+    floor = res.get("embree_floor")
+    if floor and "error" not in floor:
+        from floor import print_floor
+
+        print_floor(floor)
+    elif floor:
+        print(f"\nEmbree floor: {floor['error']}")
+    if res.get("hulls"):
+        print_hulls(res["hulls"])
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(res, indent=2, default=str) + "\n")
     print(f"\nresults: {args.json}")

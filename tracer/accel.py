@@ -33,6 +33,7 @@ class Counters:
     embree_rays: int = 0  # rays handed to Embree (hull restarts included)
     embree_s: float = 0.0  # seconds inside Embree calls
     hull_tests: int = 0  # exact primitive tests triggered by hull hits and neighbours
+    upfront_tests: int = 0  # of which: hulls that may hold the ray's origin
     hull_step_limit: int = 0  # rays that hit MAX_HULL_STEPS (should stay 0)
 
     def as_dict(self) -> dict:
@@ -44,11 +45,9 @@ class EmbreeMesh:
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray):
         self.scene = rtcore_scene.EmbreeScene()
-        self._mesh = TriangleMesh(
-            self.scene,
-            np.ascontiguousarray(vertices, dtype=np.float32),
-            np.ascontiguousarray(faces, dtype=np.int32),
-        )
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float32)  # (nv, 3)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int32)  # (nf, 3)
+        self._mesh = TriangleMesh(self.scene, self.vertices, self.faces)
         self.n_faces = len(faces)
 
     def intersect(self, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, c: Counters):
@@ -90,12 +89,32 @@ def overlap_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.concatenate([i, j]), np.concatenate([j, i])
 
 
-def neighbour_table(lo: np.ndarray, hi: np.ndarray, volumetric: np.ndarray):
-    """CSR of hull neighbours (self first) for volumetric primitives; flat ones get none."""
+def neighbour_table(
+    lo: np.ndarray,
+    hi: np.ndarray,
+    volumetric: np.ndarray,
+    ball_c: np.ndarray,
+    ball_r: np.ndarray,
+    shell: np.ndarray,
+):
+    """CSR of hull neighbours (self included) for volumetric primitives; flat ones get none.
+
+    j is a neighbour of i when j's hull may hold a point of i's surface (where rays leaving i
+    start): boxes overlap, and j's bounding ball (ball_c, ball_r) meets i's surface — for a
+    sphere i (shell[i] = its radius) the shell |x − c_i| = r_i, otherwise i's own ball."""
     n = len(lo)
     i, j = overlap_pairs(lo, hi)
     keep = volumetric[i] & volumetric[j]
     i, j = i[keep], j[keep]
+    dist = np.linalg.norm(ball_c[i] - ball_c[j], axis=1)
+    slack = 1e-6 + 1e-6 * (ball_r[i] + ball_r[j])
+    sph = shell[i] > 0.0
+    meets = np.where(
+        sph,
+        np.abs(dist - shell[i]) <= ball_r[j] + slack,
+        dist <= ball_r[i] + ball_r[j] + slack,
+    )
+    i, j = i[meets], j[meets]
     selves = np.flatnonzero(volumetric)
     i = np.concatenate([selves, i])
     j = np.concatenate([selves, j])

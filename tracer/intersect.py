@@ -57,6 +57,8 @@ class Geometry:
     nbr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     isolated: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # hull overlaps nothing
     eye_prims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    ball_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding balls
+    ball_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
     counters: Counters = field(default_factory=Counters)
     record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
@@ -122,7 +124,7 @@ class Geometry:
             t = dot(self.tri_v0[f] - o, ng) / dot(d, ng)
         return np.where(np.isfinite(t) & (t > 0.0), t, t32)
 
-    def _upfront(self, origin: np.ndarray, outward: np.ndarray | None):
+    def _upfront(self, o: np.ndarray, origin: np.ndarray, outward: np.ndarray | None):
         """(rows, prims) to test before the walk: every hull that may hold the ray's origin.
 
         A ray leaving its primitive to the outside (outward) cannot meet it again: every analytic
@@ -135,6 +137,10 @@ class Geometry:
         p = self.nbr[first + np.arange(r.size)]
         if outward is not None:
             keep = ~(outward[r] & (p == origin[r]))
+            r, p = r[keep], p[keep]
+        if r.size:  # only hulls whose bounding ball holds this ray's origin
+            w = o[r] - self.ball_c[p]
+            keep = dot(w, w) <= self.ball_r[p] * self.ball_r[p]
             r, p = r[keep], p[keep]
         if len(self.eye_prims):
             eye_rows = np.flatnonzero(origin < 0)
@@ -165,8 +171,9 @@ class Geometry:
                  np.zeros(n), np.zeros(n))  # fmt: skip
         self._planes(o, d, h)
         if self.n_analytic:
-            r, p = self._upfront(origin, outward)
+            r, p = self._upfront(o, origin, outward)
             if r.size:
+                self.counters.upfront_tests += r.size
                 t = self.test(p, o[r], d[r])
                 order = np.lexsort((t, r))  # per row, the smallest t first
                 r, p, t = r[order], p[order], t[order]
@@ -242,10 +249,11 @@ class Geometry:
         for j in range(len(self.plane_point)):
             blocked |= plane.intersect(self.plane_point[j], self.plane_normal[j], o, d) < dist
         if self.n_analytic:
-            r, p = self._upfront(origin, outward)
+            r, p = self._upfront(o, origin, outward)
             live = ~blocked[r]
             r, p = r[live], p[live]
             if r.size:
+                self.counters.upfront_tests += r.size
                 blocked[r[self.test(p, o[r], d[r]) < dist[r]]] = True
         if self.embree is None:
             return blocked

@@ -264,7 +264,17 @@ class World:
             vbase += len(v)
         lo, hi = np.concatenate(lo), np.concatenate(hi)
         volumetric = np.concatenate(volumetric)
-        geo.nbr_start, geo.nbr = neighbour_table(lo, hi, volumetric)
+        hv = np.concatenate(parts_v)
+        owner = np.concatenate(parts_o)
+        hf = np.concatenate(parts_f)
+        ball_c = (lo + hi) / 2.0
+        ball_r = np.zeros(len(lo))
+        face_r = np.linalg.norm(hv[hf] - ball_c[owner][:, None, :], axis=2).max(axis=1)
+        np.maximum.at(ball_r, owner, face_r)
+        shell = np.zeros(len(lo))
+        shell[: geo.n_spheres] = geo.sph_radius
+        geo.nbr_start, geo.nbr = neighbour_table(lo, hi, volumetric, ball_c, ball_r, shell)
+        geo.ball_c, geo.ball_r = ball_c, ball_r
         i, _ = overlap_pairs(lo, hi)
         alone = np.ones(len(lo), bool)
         alone[i] = False
@@ -275,8 +285,8 @@ class World:
         )
         eye = self.camera.eye
         geo.eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
-        geo.hull_owner = np.concatenate(parts_o)
-        return np.concatenate(parts_v), np.concatenate(parts_f)
+        geo.hull_owner = owner
+        return hv, hf
 
     # -- surfaces -----------------------------------------------------------------------------
     def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:
