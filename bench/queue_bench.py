@@ -70,8 +70,9 @@ def run(tiles: int, workers: int, pixel_bytes: int) -> dict:
             "tiles_per_s": tiles / wall,
             "coordination_ms_per_tile": 1000.0 * per_worker_s * workers / tiles,
             "redis_calls_per_tile": sum(calls.values()) / tiles,
-            "redis_calls": {k.removeprefix("cmdstat_"): round(v / tiles, 2)
-                            for k, v in sorted(calls.items())},  # fmt: skip
+            "redis_calls": {
+                k.removeprefix("cmdstat_"): round(v / tiles, 2) for k, v in sorted(calls.items())
+            },  # fmt: skip
             "redis_cpu_ms_per_tile": 1000.0 * redis_cpu / tiles,
             "max_tiles_per_s_one_redis": tiles / redis_cpu if redis_cpu else float("inf"),
         }
@@ -80,15 +81,19 @@ def run(tiles: int, workers: int, pixel_bytes: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--tiles", type=int, default=3000)
-    ap.add_argument("--tile-seconds", type=float, default=1.0,
-                    help="a real tile's render time, to turn Redis capacity into workers")  # fmt: skip
+    ap.add_argument(
+        "--tile-seconds", type=float, default=1.0,
+        help="a real tile's render time, to turn Redis capacity into workers",
+    )  # fmt: skip
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     rows = []
     for workers, pixel_bytes in ((1, 0), (1, 64 * 64 * 12), (2, 64 * 64 * 12)):
         rows.append(run(args.tiles, workers, pixel_bytes))
-    print(f"{'workers':>7} {'payload':>8} {'tiles/s':>8} {'coord ms/tile':>13} "
-          f"{'cmds/tile':>9} {'redis cpu ms/tile':>17} {'max tiles/s':>11} {'workers fed':>11}")  # fmt: skip
+    print(
+        f"{'workers':>7} {'payload':>8} {'tiles/s':>8} {'coord ms/tile':>13} {'cmds/tile':>9} "
+        f"{'redis cpu ms/tile':>17} {'max tiles/s':>11} {'workers fed':>11}"
+    )
     for row in rows:
         fed = row["max_tiles_per_s_one_redis"] * args.tile_seconds
         print(f"{row['workers']:>7} {row['pixel_bytes']:>8} {row['tiles_per_s']:>8.0f} "
