@@ -57,6 +57,8 @@ class Geometry:
     nbr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     isolated: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # hull overlaps nothing
     eye_prims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    box_lo: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding boxes
+    box_hi: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     ball_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding balls
     ball_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
     counters: Counters = field(default_factory=Counters)
@@ -148,6 +150,25 @@ class Geometry:
             p = np.concatenate([p, np.tile(self.eye_prims, len(eye_rows))])
         return r, p
 
+    def _start(self, o, d, origin, outward, rows: np.ndarray) -> np.ndarray:
+        """Where each ray's hull walk starts: past its own box for a ray leaving an isolated
+        primitive outward (the box holds no other surface), else at 0."""
+        t_lo = np.zeros(rows.size)
+        if outward is None or not self.isolated.any():
+            return t_lo
+        g = origin[rows]
+        sel = np.flatnonzero(outward[rows] & (g >= 0))
+        sel = sel[self.isolated[g[sel]]]
+        if sel.size:
+            r, gs = rows[sel], g[sel]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / d[r]
+                t1 = (self.box_lo[gs] - o[r]) * inv
+                t2 = (self.box_hi[gs] - o[r]) * inv
+            far = np.fmax(t1, t2)
+            t_lo[sel] = np.maximum(0.0, np.fmin(np.fmin(far[:, 0], far[:, 1]), far[:, 2]))
+        return t_lo
+
     def _take(self, h: Hits, rows: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Keep analytic hits that beat the current best; returns which did."""
         better = t < h.t[rows]
@@ -184,12 +205,16 @@ class Geometry:
             return h
         n_exact = self.n_exact
         rows = np.arange(n)
-        t_lo = np.zeros(n)
-        last = np.full(n, -1, np.int32)
+        t_lo = self._start(o, d, origin, outward, rows)
+        offset = bool(t_lo.any())
+        if offset:
+            live = t_lo < h.t
+            rows, t_lo = rows[live], t_lo[live]
+        last = np.full(rows.size, -1, np.int32)
         for step_no in range(MAX_HULL_STEPS):
             if rows.size == 0:
                 return h
-            oo = o[rows] + t_lo[:, None] * d[rows] if step_no else o
+            oo = o[rows] + t_lo[:, None] * d[rows] if step_no or offset else o
             tf, face, u, v = self.embree.intersect(oo, d[rows], h.t[rows] - t_lo, self.counters)
             hit = face >= 0
             rows, t_lo, tf, face, oo, last = (
@@ -262,7 +287,10 @@ class Geometry:
             blocked[rows] = self.embree.occluded(o[rows], d[rows], dist[rows], self.counters)
             return blocked
         n_exact = self.n_exact
-        t_lo = np.zeros(rows.size)
+        t_lo = self._start(o, d, origin, outward, rows)
+        if t_lo.any():
+            live = t_lo < dist[rows]
+            rows, t_lo = rows[live], t_lo[live]
         last = np.full(rows.size, -1, np.int32)
         for _ in range(MAX_HULL_STEPS):
             if rows.size == 0:

@@ -275,6 +275,7 @@ class World:
         shell[: geo.n_spheres] = geo.sph_radius
         geo.nbr_start, geo.nbr = neighbour_table(lo, hi, volumetric, ball_c, ball_r, shell)
         geo.ball_c, geo.ball_r = ball_c, ball_r
+        geo.box_lo, geo.box_hi = lo, hi
         i, _ = overlap_pairs(lo, hi)
         alone = np.ones(len(lo), bool)
         alone[i] = False
