@@ -125,14 +125,17 @@ def neighbour_table(
     return np.cumsum(start), j.astype(np.int64)
 
 
-def touches_triangles(lo: np.ndarray, hi: np.ndarray, tlo: np.ndarray, thi: np.ndarray,
-                      budget: int = 20_000_000) -> np.ndarray:  # fmt: skip
-    """(k,) bool: box k overlaps some triangle box. Sort and sweep on x; a box whose candidate
-    list would blow the budget is answered True (the safe answer: "not isolated")."""
-    k = len(lo)
+def touches_triangles(
+    centre: np.ndarray, radius: np.ndarray, tlo: np.ndarray, thi: np.ndarray,
+    budget: int = 20_000_000,
+) -> np.ndarray:  # fmt: skip
+    """(k,) bool: ball k meets some triangle's bounding box. Sort and sweep on x; a ball whose
+    candidate list would blow the budget is answered True (the safe answer: "not isolated")."""
+    k = len(centre)
     out = np.zeros(k, bool)
     if len(tlo) == 0 or k == 0:
         return out
+    lo, hi = centre - radius[:, None], centre + radius[:, None]
     order = np.argsort(tlo[:, 0], kind="stable")
     txs = tlo[order, 0]
     wmax = float((thi[:, 0] - tlo[:, 0]).max())
@@ -143,8 +146,9 @@ def touches_triangles(lo: np.ndarray, hi: np.ndarray, tlo: np.ndarray, thi: np.n
     out[over] = True
     live = np.flatnonzero(~over & (cnt > 0))
     c = cnt[live]
-    box = np.repeat(live, c)
-    tri = order[np.repeat(a[live] - np.cumsum(c) + c, c) + np.arange(box.size)]
-    ok = ((tlo[tri] <= hi[box]) & (lo[box] <= thi[tri])).all(axis=1)
-    out[np.unique(box[ok])] = True
+    ball = np.repeat(live, c)
+    tri = order[np.repeat(a[live] - np.cumsum(c) + c, c) + np.arange(ball.size)]
+    gap = np.maximum(np.maximum(tlo[tri] - centre[ball], centre[ball] - thi[tri]), 0.0)
+    near = (gap * gap).sum(axis=1) <= (radius[ball] * (1 + 1e-9)) ** 2
+    out[np.unique(ball[near])] = True
     return out

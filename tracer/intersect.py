@@ -57,8 +57,6 @@ class Geometry:
     nbr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     isolated: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # hull overlaps nothing
     eye_prims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    box_lo: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding boxes
-    box_hi: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     ball_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding balls
     ball_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
     counters: Counters = field(default_factory=Counters)
@@ -151,8 +149,8 @@ class Geometry:
         return r, p
 
     def _start(self, o, d, origin, outward, rows: np.ndarray) -> np.ndarray:
-        """Where each ray's hull walk starts: past its own box for a ray leaving an isolated
-        primitive outward (the box holds no other surface), else at 0."""
+        """Where each ray's hull walk starts: past its own hull's bounding ball for a ray leaving
+        an isolated primitive outward (that ball holds no other surface), else at 0."""
         t_lo = np.zeros(rows.size)
         if outward is None or not self.isolated.any():
             return t_lo
@@ -161,12 +159,10 @@ class Geometry:
         sel = sel[self.isolated[g[sel]]]
         if sel.size:
             r, gs = rows[sel], g[sel]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                inv = 1.0 / d[r]
-                t1 = (self.box_lo[gs] - o[r]) * inv
-                t2 = (self.box_hi[gs] - o[r]) * inv
-            far = np.fmax(t1, t2)
-            t_lo[sel] = np.maximum(0.0, np.fmin(np.fmin(far[:, 0], far[:, 1]), far[:, 2]))
+            oc = o[r] - self.ball_c[gs]
+            b = dot(oc, d[r])
+            c = dot(oc, oc) - self.ball_r[gs] * self.ball_r[gs]
+            t_lo[sel] = np.maximum(0.0, -b + np.sqrt(np.maximum(b * b - c, 0.0)))
         return t_lo
 
     def _take(self, h: Hits, rows: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:

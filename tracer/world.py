@@ -275,14 +275,16 @@ class World:
         shell[: geo.n_spheres] = geo.sph_radius
         geo.nbr_start, geo.nbr = neighbour_table(lo, hi, volumetric, ball_c, ball_r, shell)
         geo.ball_c, geo.ball_r = ball_c, ball_r
-        geo.box_lo, geo.box_hi = lo, hi
-        i, _ = overlap_pairs(lo, hi)
+        # isolated: no other hull and no triangle meets the hull's bounding ball
+        blo, bhi = ball_c - ball_r[:, None], ball_c + ball_r[:, None]
+        i, j = overlap_pairs(blo, bhi)
+        meet = np.linalg.norm(ball_c[i] - ball_c[j], axis=1) <= (ball_r[i] + ball_r[j]) * (1 + 1e-9)
         alone = np.ones(len(lo), bool)
-        alone[i] = False
+        alone[i[meet]] = False
         geo.isolated = (
             alone
             & volumetric
-            & ~touches_triangles(lo, hi, corners.min(axis=1), corners.max(axis=1))
+            & ~touches_triangles(ball_c, ball_r, corners.min(axis=1), corners.max(axis=1))
         )
         eye = self.camera.eye
         geo.eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
