@@ -12,7 +12,7 @@ import numpy as np
 from .accel import MAX_HULL_STEPS, RESTART, Counters, EmbreeMesh
 from .geometry import cone, plane, sphere
 from .geometry.polygon import Polygons
-from .vec import dot, max_abs
+from .vec import dot, keep, max_abs, take
 
 # hit kinds
 MISS, PLANE, TRIANGLE, SPHERE, CONE, POLYGON = 0, 1, 2, 3, 4, 5
@@ -191,12 +191,12 @@ class Geometry:
             r, p = self._upfront(o, origin, outward)
             if r.size:
                 self.counters.upfront_tests += r.size
-                t = self.test(p, o[r], d[r])
+                t = self.test(p, take(o, r), take(d, r))
                 order = np.lexsort((t, r))  # per row, the smallest t first
                 r, p, t = r[order], p[order], t[order]
                 first = np.ones(r.size, bool)
                 first[1:] = r[1:] != r[:-1]
-                self._take(h, r[first], p[first], t[first])
+                self._take(h, *keep(first, r, p, t))
         if self.embree is None:
             return h
         n_exact = self.n_exact
@@ -204,50 +204,37 @@ class Geometry:
         t_lo = self._start(o, d, origin, outward, rows)
         offset = bool(t_lo.any())
         if offset:
-            live = t_lo < h.t
-            rows, t_lo = rows[live], t_lo[live]
+            rows, t_lo = keep(t_lo < h.t, rows, t_lo)
         last = np.full(rows.size, -1, np.int32)
         for step_no in range(MAX_HULL_STEPS):
             if rows.size == 0:
                 return h
-            oo = o[rows] + t_lo[:, None] * d[rows] if step_no or offset else o
-            tf, face, u, v = self.embree.intersect(oo, d[rows], h.t[rows] - t_lo, self.counters)
+            orow, drow = (take(o, rows), take(d, rows)) if step_no or offset else (o, d)
+            oo = orow + t_lo[:, None] * drow if step_no or offset else o
+            tf, face, u, v = self.embree.intersect(oo, drow, h.t[rows] - t_lo, self.counters)
+            scale = np.maximum(1.0, max_abs(oo))
             hit = face >= 0
-            rows, t_lo, tf, face, oo, last = (
-                rows[hit],
-                t_lo[hit],
-                tf[hit],
-                face[hit],
-                oo[hit],
-                last[hit],
+            rows, t_lo, tf, face, last, scale, u, v = keep(
+                hit, rows, t_lo, tf, face, last, scale, u, v
             )
             exact = face < n_exact
             if exact.any():  # the nearest face is a real triangle: this ray is done
-                r, f = rows[exact], face[exact]
-                t = self._refine(f, o[r], d[r], t_lo[exact] + tf[exact])
+                r, f, te, ue, ve = keep(exact, rows, face, t_lo + tf, u, v)
+                t = self._refine(f, take(o, r), take(d, r), te)
                 better = t < h.t[r]
-                r = r[better]
-                h.t[r] = t[better]
+                r, t, f, ue, ve = keep(better, r, t, f, ue, ve)
+                h.t[r] = t
                 h.kind[r] = TRIANGLE
-                h.idx[r] = f[better]
-                h.u[r] = u[hit][exact][better]
-                h.v[r] = v[hit][exact][better]
-                hull = ~exact
-                rows, t_lo, tf, face, oo, last = (
-                    rows[hull],
-                    t_lo[hull],
-                    tf[hull],
-                    face[hull],
-                    oo[hull],
-                    last[hull],
-                )
+                h.idx[r] = f
+                h.u[r] = ue
+                h.v[r] = ve
+                rows, t_lo, tf, face, last, scale = keep(~exact, rows, t_lo, tf, face, last, scale)
             g = self.hull_owner[face - n_exact]
-            took = self._take(h, rows, g, self.test(g, o[rows], d[rows]))
+            took = self._take(h, rows, g, self.test(g, take(o, rows), take(d, rows)))
+            t_lo = t_lo + tf + RESTART * scale * np.where(face == last, 64, 1)
             # an isolated hull holds no other surface: its primitive's hit is final
-            step = RESTART * np.maximum(1.0, max_abs(oo)) * np.where(face == last, 64, 1)
-            t_lo = t_lo + tf + step
-            keep = ~(took & self.isolated[g]) & (t_lo < h.t[rows])
-            rows, t_lo, last = rows[keep], t_lo[keep], face[keep]
+            more = ~(took & self.isolated[g]) & (t_lo < h.t[rows])
+            rows, t_lo, last = keep(more, rows, t_lo, face)
         self.counters.hull_step_limit += rows.size
         return h
 
@@ -271,53 +258,41 @@ class Geometry:
             blocked |= plane.intersect(self.plane_point[j], self.plane_normal[j], o, d) < dist
         if self.n_analytic:
             r, p = self._upfront(o, origin, outward)
-            live = ~blocked[r]
-            r, p = r[live], p[live]
+            r, p = keep(~blocked[r], r, p)
             if r.size:
                 self.counters.upfront_tests += r.size
-                blocked[r[self.test(p, o[r], d[r]) < dist[r]]] = True
+                blocked[r[self.test(p, take(o, r), take(d, r)) < dist[r]]] = True
         if self.embree is None:
             return blocked
         rows = np.flatnonzero(~blocked)
         if len(self.hull_owner) == 0:  # triangles only: Embree's any-hit query answers
-            blocked[rows] = self.embree.occluded(o[rows], d[rows], dist[rows], self.counters)
+            blocked[rows] = self.embree.occluded(take(o, rows), take(d, rows), dist[rows],
+                                                 self.counters)  # fmt: skip
             return blocked
         n_exact = self.n_exact
         t_lo = self._start(o, d, origin, outward, rows)
         if t_lo.any():
-            live = t_lo < dist[rows]
-            rows, t_lo = rows[live], t_lo[live]
+            rows, t_lo = keep(t_lo < dist[rows], rows, t_lo)
         last = np.full(rows.size, -1, np.int32)
         for _ in range(MAX_HULL_STEPS):
             if rows.size == 0:
                 return blocked
-            oo = o[rows] + t_lo[:, None] * d[rows]
-            tf, face, _, _ = self.embree.intersect(oo, d[rows], dist[rows] - t_lo, self.counters)
-            hit = face >= 0
-            rows, t_lo, tf, face, oo, last = (
-                rows[hit],
-                t_lo[hit],
-                tf[hit],
-                face[hit],
-                oo[hit],
-                last[hit],
+            orow, drow, dr = take(o, rows), take(d, rows), dist[rows]
+            oo = orow + t_lo[:, None] * drow
+            tf, face, _, _ = self.embree.intersect(oo, drow, dr - t_lo, self.counters)
+            scale = np.maximum(1.0, max_abs(oo))
+            rows, t_lo, tf, face, last, scale, orow, drow, dr = keep(
+                face >= 0, rows, t_lo, tf, face, last, scale, orow, drow, dr
             )
             hull = face >= n_exact
             blocked[rows[~hull]] = True
-            rows, t_lo, tf, face, oo, last = (
-                rows[hull],
-                t_lo[hull],
-                tf[hull],
-                face[hull],
-                oo[hull],
-                last[hull],
+            rows, t_lo, tf, face, last, scale, orow, drow, dr = keep(
+                hull, rows, t_lo, tf, face, last, scale, orow, drow, dr
             )
             g = self.hull_owner[face - n_exact]
-            inside = self.test(g, o[rows], d[rows]) < dist[rows]
+            inside = self.test(g, orow, drow) < dr
             blocked[rows[inside]] = True
-            step = RESTART * np.maximum(1.0, max_abs(oo)) * np.where(face == last, 64, 1)
-            t_lo = t_lo + tf + step
-            keep = ~inside & (t_lo < dist[rows])
-            rows, t_lo, last = rows[keep], t_lo[keep], face[keep]
+            t_lo = t_lo + tf + RESTART * scale * np.where(face == last, 64, 1)
+            rows, t_lo, last = keep(~inside & (t_lo < dr), rows, t_lo, face)
         self.counters.hull_step_limit += rows.size
         return blocked

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .vec import dot, max_abs
+from .vec import dot, keep, max_abs, take
 
 SHADOW_BIAS = 1e-9  # occluders must lie this much (relative) short of the light
 
@@ -42,42 +42,44 @@ def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
     """ka·C·ambient + Σ unshadowed lights [kd·C·max(0, N·L) + ks·max(0, R·V)^n]·light (k, 3).
 
     n: unit shading normal facing against the ray d. No shadow ray is cast toward a light behind
-    the surface (N·L <= 0) or from a material with kd = ks = 0: such a light adds nothing."""
+    the surface (N·L <= 0) or from a material with kd = ks = 0: such a light adds nothing.
+    R·V is evaluated as 2(N·L)(N·V) − L·V, the same quantity without building R."""
     from .world import SPAWN_EPS
 
     mats = world.materials
-    ka, kd, ks = mats.ka[s.mat], mats.kd[s.mat], mats.ks[s.mat]
-    shin = mats.shininess[s.mat]
-    out = (ka[:, None] * color) * world.ambient
+    mat = s.mat
+    kd, ks = mats.kd.take(mat), mats.ks.take(mat)
+    out = (mats.ka.take(mat)[:, None] * color) * world.ambient
     lit_material = (kd > 0.0) | (ks > 0.0)
+    ndv = -dot(n, d)
     for j in range(len(world.light_pos)):
         to_light = world.light_pos[j] - s.p
-        dist = np.sqrt(dot(to_light, to_light))
         with np.errstate(invalid="ignore", divide="ignore"):
-            lvec = to_light / dist[:, None]
+            lvec = to_light / np.sqrt(dot(to_light, to_light))[:, None]
         ndl = dot(n, lvec)
         rows = np.flatnonzero(lit_material & (ndl > 0.0))
         if rows.size == 0:
             continue
-        lv = lvec[rows]
-        origin, outward = spawn(s.p[rows], s.ng[rows], lv, SPAWN_EPS)
+        lv = take(lvec, rows)
+        origin, outward = spawn(take(s.p, rows), take(s.ng, rows), lv, SPAWN_EPS)
         reach = world.light_pos[j] - origin
-        reach_d = np.sqrt(dot(reach, reach))
         blocked = world.geometry.occluded(
-            origin, lv, reach_d * (1.0 - SHADOW_BIAS), s.prim[rows], outward
-        )
+            origin, lv, np.sqrt(dot(reach, reach)) * (1.0 - SHADOW_BIAS), s.prim.take(rows),
+            outward,
+        )  # fmt: skip
         stats["shadow"] += rows.size
-        rows = rows[~blocked]
-        lv = lvec[rows]
-        nd = ndl[rows]
-        nn = n[rows]
-        term = (kd[rows] * nd)[:, None] * color[rows]
-        spec = rows[ks[rows] > 0.0]
+        vis = ~blocked
+        rows, lv = keep(vis, rows, lv)
+        nd = ndl.take(rows)
+        diffuse = kd.take(rows) * nd
+        term = diffuse[:, None] * take(color, rows)
+        ksr = ks.take(rows)
+        spec = np.flatnonzero(ksr > 0.0)
         if spec.size:
-            sel = ks[rows] > 0.0
-            r = 2.0 * nd[sel][:, None] * nn[sel] - lv[sel]
-            rv = np.maximum(0.0, -dot(r, d[spec]))
-            term[sel] += (ks[spec] * rv ** shin[spec])[:, None]
+            sr = rows.take(spec)
+            rv = 2.0 * nd.take(spec) * ndv.take(sr) + dot(take(lv, spec), take(d, sr))
+            shine = ksr.take(spec) * np.maximum(0.0, rv) ** mats.shininess.take(mat.take(sr))
+            term[spec] += shine[:, None]
         out[rows] += term * world.light_color[j]
     return out
 

@@ -36,3 +36,15 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def max_abs(a: np.ndarray) -> np.ndarray:
     """Largest |component| of each row: the magnitude float32 precision is relative to."""
     return np.maximum(np.maximum(np.abs(a[:, 0]), np.abs(a[:, 1])), np.abs(a[:, 2]))
+
+
+def take(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """a[idx] along the first axis: np.take is ~5× faster than fancy indexing on (n, 3)."""
+    return a.take(idx, axis=0)
+
+
+def keep(mask: np.ndarray, *arrays: np.ndarray):
+    """a[mask] for each array (np.compress: 2-4× faster than boolean indexing)."""
+    if len(arrays) == 1:
+        return arrays[0].compress(mask, axis=0)
+    return tuple([a.compress(mask, axis=0) for a in arrays])
