@@ -86,6 +86,7 @@ class Worker:
                     break
         finally:
             self._stop.set()
+            beat.join(timeout=10)  # no heartbeat may land after we say we are gone
             self.q.worker_gone(self.id)
             log.info("worker %s stopped after %d tiles", self.id, self.tiles_done)
 

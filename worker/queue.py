@@ -209,11 +209,9 @@ local size = tonumber(redis.call('HGET', KEYS[1], 'tile_size'))
 local scene = redis.call('HGET', KEYS[1], 'scene')
 local have = {}
 for _, t in ipairs(redis.call('SMEMBERS', KEYS[2])) do have[tonumber(t)] = true end
-local ok, entries = pcall(redis.call, 'XRANGE', KEYS[3], '-', '+')
-if not ok then
-  redis.call('XGROUP', 'CREATE', KEYS[3], 'workers', '0', 'MKSTREAM')
-  entries = {}
-end
+-- a lost stream (or one without its group) comes back with the group; BUSYGROUP is fine
+pcall(redis.call, 'XGROUP', 'CREATE', KEYS[3], 'workers', '0', 'MKSTREAM')
+local entries = redis.call('XRANGE', KEYS[3], '-', '+')
 for _, e in ipairs(entries) do
   local f = e[2]
   for i = 1, #f, 2 do if f[i] == 'tile' then have[tonumber(f[i + 1])] = true end end
@@ -447,17 +445,22 @@ class Queue:
     def take_expired(self, consumer: str, jobs: list[str], lease_ms: int) -> Tile | None:
         """A tile whose lease ran out (its worker died or stalled), claimed by us."""
         for job in jobs:
-            try:
-                res = self.r.xautoclaim(k_tiles(job), GROUP, consumer, lease_ms, "0-0", count=1)
-            except redis.ResponseError:
-                continue
-            entries = res[1] if res else []
-            for entry, fields in entries:
-                if fields is None:  # deleted while pending
-                    continue
-                info = self.r.xpending_range(k_tiles(job), GROUP, entry, entry, 1)
-                deliveries = int(info[0]["times_delivered"]) if info else 1
-                return Tile.from_entry(entry, fields, deliveries)
+            cursor = "0-0"
+            for _ in range(1000):  # XAUTOCLAIM scans 10 × COUNT pending entries per call
+                try:
+                    res = self.r.xautoclaim(k_tiles(job), GROUP, consumer, lease_ms, cursor,
+                                            count=1)  # fmt: skip
+                except redis.ResponseError:
+                    break
+                cursor, entries = _s(res[0]), res[1]
+                for entry, fields in entries:
+                    if entry is None or fields is None:  # deleted while pending (6.2)
+                        continue
+                    info = self.r.xpending_range(k_tiles(job), GROUP, entry, entry, 1)
+                    deliveries = int(info[0]["times_delivered"]) if info else 1
+                    return Tile.from_entry(entry, fields, deliveries)
+                if cursor == "0-0":
+                    break
         return None
 
     def renew(self, tile: Tile, consumer: str) -> bool:
