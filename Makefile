@@ -13,11 +13,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The farm on this machine (embedded Redis, API + dashboard, one worker per core); submits the
+# demo scene through the API, downloads the image, keeps serving until Ctrl-C.
+# `make run RUN_FLAGS=--exit-when-done` stops once the job is done (for scripts).
 run: $(STAMP)
 	@mkdir -p $(OUT)
-	$(BIN)/rayfarm render scenes/demo.json -o $(OUT)/demo.png
-	$(BIN)/rayfarm render scenes/demo.json -o $(OUT)/demo.exr --quiet
-	@echo "Image written to $(OUT)/demo.png (8-bit sRGB) and $(OUT)/demo.exr (float32 linear)"
+	$(BIN)/rayfarm up --data $(OUT)/farm --submit scenes/demo.json -o $(OUT)/demo.png $(RUN_FLAGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -75,7 +75,13 @@ def _server(host: str, port: int):
     from service.app import create_app
     from service.settings import get_settings
 
-    config = uvicorn.Config(create_app(get_settings()), host=host, port=port, log_level="warning")
+    config = uvicorn.Config(
+        create_app(get_settings()),
+        host=host,
+        port=port,
+        log_level="warning",
+        timeout_graceful_shutdown=2,
+    )  # open SSE streams must not hold Ctrl-C
     return uvicorn.Server(config)
 
 
@@ -278,15 +284,17 @@ COMMANDS = {"up": cmd_up, "serve": cmd_serve, "worker": cmd_worker, "submit": cm
 
 def main(argv: list[str] | None = None) -> int:
     """The `rayfarm` console script: render (tracer.cli) and the farm's commands."""
-    from tracer.cli import add_render_command, cmd_render
+    from tracer.cli import add_convert_command, add_render_command, cmd_convert, cmd_render
 
     parser = argparse.ArgumentParser(prog="rayfarm", description="A render farm for a Whitted "
                                      "ray tracer.")  # fmt: skip
     sub = parser.add_subparsers(dest="command", required=True)
     add_render_command(sub)
+    add_convert_command(sub)
     add_commands(sub)
     args = parser.parse_args(argv)
-    return cmd_render(args) if args.command == "render" else COMMANDS[args.command](args)
+    local = {"render": cmd_render, "convert": cmd_convert}
+    return (local.get(args.command) or COMMANDS[args.command])(args)
 
 
 if __name__ == "__main__":

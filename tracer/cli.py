@@ -25,7 +25,9 @@ def _nonnegative(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rayfarm", description=__doc__)
-    add_render_command(parser.add_subparsers(dest="command", required=True))
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_render_command(sub)
+    add_convert_command(sub)
     return parser
 
 
@@ -107,9 +109,43 @@ def cmd_render(args) -> int:
     return 0
 
 
+# -- convert: NFF <-> scene-v1 JSON/YAML (tracer.loaders.convert) ---------------------------------
+def add_convert_command(sub) -> None:
+    c = sub.add_parser(
+        "convert",
+        help="convert a scene between NFF and scene-v1 JSON/YAML",
+        description="Convert IN to OUT; each is .nff, .json, .yaml or .yml (by suffix).",
+    )
+    c.add_argument("input", metavar="IN", help="scene to read (.nff, .json, .yaml, .yml)")
+    c.add_argument("output", metavar="OUT", help="file to write (.nff, .json, .yaml, .yml)")
+    c.add_argument(
+        "--lossy",
+        action="store_true",
+        help="skip (with a warning) what the output cannot express instead of failing",
+    )
+
+
+def cmd_convert(args) -> int:
+    from .loaders.convert import convert_file
+    from .scene import SceneError
+
+    try:
+        scene, warnings = convert_file(args.input, args.output, lossy=args.lossy)
+    except SceneError as err:
+        print(f"rayfarm: cannot convert {args.input}:\n{err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"rayfarm: cannot convert {args.input}: {err}", file=sys.stderr)
+        return 2
+    for w in warnings:
+        print(f"rayfarm: warning: {w}", file=sys.stderr)
+    print(f"{args.output}: {len(scene.objects)} objects", file=sys.stderr)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return cmd_render(args)
+    return cmd_convert(args) if args.command == "convert" else cmd_render(args)
 
 
 if __name__ == "__main__":

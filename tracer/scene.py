@@ -708,27 +708,53 @@ def _is_path(source: str) -> bool:
 def load_scene(
     source: str | os.PathLike[str] | bytes | Mapping[str, Any],
     base_dir: str | os.PathLike[str] | None = None,
+    *,
+    kind: str | None = None,
 ) -> Scene:
     """Load and validate a scene-v1 document.
 
-    ``source`` is a path (``.json``, ``.yaml``, ``.yml``), a dict, or the document itself as str or
-    bytes (JSON or YAML); a str is taken as a path when it is one line ending in one of those
-    suffixes or naming an existing file. For a path, ``base_dir`` defaults to the file's folder.
-    Any problem raises :class:`SceneError`.
+    ``source`` is a path (``.json``, ``.yaml``, ``.yml``, ``.nff``), a dict, or the document itself
+    as str or bytes (JSON, YAML or NFF); a str is taken as a path when it is one line ending in one
+    of those suffixes or naming an existing file. ``kind`` ('json', 'yaml' or 'nff') overrides the
+    suffix or the detection; without it, text is NFF when it starts (after comments) with ``v``
+    and ``from``, or with an NFF entity letter and a number (see tracer.loaders.nff). For a path,
+    ``base_dir`` defaults to the file's folder. Any problem raises :class:`SceneError`.
     """
+    # NFF (tracer.loaders.nff): explicit kind, a .nff suffix, or NFF-looking text
+    if kind not in (None, "json", "yaml", "nff"):
+        raise ValueError(f"load_scene: kind must be 'json', 'yaml' or 'nff', not {kind!r}")
+    relocate = None  # NFF only: adds line numbers to validation errors
+
+    def parse(text: str, text_kind: str | None) -> Any:
+        nonlocal relocate
+        from .loaders.nff import looks_like_nff, parse_nff_located
+
+        if text_kind == "nff" or (text_kind is None and looks_like_nff(text)):
+            doc, relocate = parse_nff_located(text, name)
+            return doc
+        return _parse_text(text, text_kind, name)
+
+    def nff_path(s: str) -> bool:
+        return "\n" not in s and s.strip().lower().endswith(".nff")
+
     name = "document"
     if isinstance(source, Scene):
         return source if base_dir is None else source.with_base_dir(base_dir)
     if isinstance(source, Mapping):
         data: Any = source
     elif isinstance(source, bytes | bytearray | memoryview):
-        data = _parse_text(_decode(bytes(source), name), None, name)
-    elif isinstance(source, os.PathLike) or (isinstance(source, str) and _is_path(source)):
+        data = parse(_decode(bytes(source), name), kind)
+    elif isinstance(source, os.PathLike) or (
+        isinstance(source, str) and (_is_path(source) or nff_path(source))
+    ):
         path = Path(source)
         name = str(path)
-        kind = _SUFFIXES.get(path.suffix.lower())
-        if kind is None:
-            raise SceneError.at(name, "unsupported scene file type (use .json, .yaml or .yml)")
+        path_kind = kind or ("nff" if path.suffix.lower() == ".nff" else None)
+        path_kind = path_kind or _SUFFIXES.get(path.suffix.lower())
+        if path_kind is None:
+            raise SceneError.at(
+                name, "unsupported scene file type (use .json, .yaml, .yml or .nff)"
+            )
         try:
             raw = path.read_bytes()
         except FileNotFoundError:
@@ -737,11 +763,11 @@ def load_scene(
             raise SceneError.at(
                 name, f"cannot read the scene file: {exc.strerror or exc}"
             ) from None
-        data = _parse_text(_decode(raw, name), kind, name)
+        data = parse(_decode(raw, name), path_kind)
         if base_dir is None:
             base_dir = path.absolute().parent
     elif isinstance(source, str):
-        data = _parse_text(source, None, name)
+        data = parse(source, kind)
     else:
         raise TypeError(f"load_scene: unsupported source type {type(source).__name__}")
 
@@ -751,7 +777,8 @@ def load_scene(
     try:
         scene = Scene.model_validate(dict(data))
     except ValidationError as exc:
-        raise SceneError(_convert_errors(exc)) from None
+        errors = _convert_errors(exc)
+        raise SceneError(relocate(errors) if relocate else errors) from None
     if base_dir is not None:
         scene._base_dir = Path(base_dir)
     return scene

@@ -87,7 +87,8 @@ class Worker:
         finally:
             self._stop.set()
             beat.join(timeout=10)  # no heartbeat may land after we say we are gone
-            self.q.worker_gone(self.id)
+            self.q.worker_gone(self.id, {"tiles_done": self.tiles_done, "rays": self.rays,
+                                         "busy_s": repr(self.busy_s)})  # fmt: skip
             log.info("worker %s stopped after %d tiles", self.id, self.tiles_done)
 
     # -- one tile --------------------------------------------------------------------------------

@@ -548,12 +548,18 @@ class Queue:
             out.append(info)
         return out
 
-    def worker_gone(self, worker: str) -> None:
-        """A worker that exits cleanly says so at once instead of waiting for its TTL."""
+    def worker_gone(self, worker: str, info: dict | None = None) -> None:
+        """A worker that exits cleanly says so at once instead of waiting for its TTL, with its
+        final counts."""
         self.r.delete(k_alive(worker))
-        self.r.hset(k_worker(worker), "current", "")
+        self.r.hset(k_worker(worker), mapping={**(info or {}), "current": ""})
 
     # -- events ---------------------------------------------------------------------------------
+    def last_event_id(self, job: str | None = None) -> str:
+        """The newest event's id ("0-0" for none): where a new listener starts."""
+        last = self.r.xrevrange(k_events(job) if job else K_EVENTS, count=1)
+        return _s(last[0][0]) if last else "0-0"
+
     def events(self, job: str | None, last_id: str = "0-0", block_ms: int = 15_000):
         """[(event id, {field: value})] after last_id, waiting up to block_ms."""
         key = k_events(job) if job else K_EVENTS
@@ -561,6 +567,21 @@ class Queue:
         return [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for _, es in res or [] for i, f in es]
 
     # -- metrics --------------------------------------------------------------------------------
+    def job_counts(self, limit: int = 100_000) -> dict[str, int]:
+        """Jobs per status (one pipelined HGET per job)."""
+        ids = self.job_ids(limit=limit)
+        p = self.r.pipeline(transaction=False)
+        for j in ids:
+            p.hget(k_job(j), "status")
+        counts: dict[str, int] = {}
+        for st in p.execute() if ids else []:
+            if st is not None:
+                counts[_s(st)] = counts.get(_s(st), 0) + 1
+        return counts
+
+    def ping(self) -> bool:
+        return bool(self.r.ping())
+
     def stats(self) -> dict[str, float]:
         return {_s(k): float(v) for k, v in self.r.hgetall(K_STATS).items()}
 

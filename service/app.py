@@ -1,0 +1,88 @@
+"""The FastAPI application: routers, error handlers, and a lifespan that owns the Redis pool and
+the assembler thread.
+
+    uvicorn --factory service.app:create_app
+
+Every Redis call and every image encode runs in a worker thread (sync endpoints, or
+`run_in_threadpool`), never on the event loop.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+import anyio
+import redis
+from fastapi import FastAPI
+from redis.backoff import ExponentialWithJitterBackoff
+from redis.retry import Retry
+
+from worker.queue import Queue
+
+from .assembler import Assembler, start_assembler
+from .handlers import install_error_handlers
+from .metrics import metrics_registry
+from .previews import PreviewCache
+from .routes import dashboard, events, health, images, jobs, workers
+from .settings import Settings, get_settings
+
+log = logging.getLogger("rayfarm.service")
+API = "/api/v1"
+SSE_THREADS = 256  # open event streams each hold a thread (and a connection) while they wait
+JOIN_TIMEOUT_S = 5.0
+
+
+def redis_client(url: str) -> redis.Redis:
+    """The process's Redis client (a connection pool). The socket timeout outlasts the SSE
+    streams' blocking reads; few, quick retries, so that /healthz answers 503 at once when Redis
+    is down (the assembler retries on its own)."""
+    return redis.Redis.from_url(
+        url, health_check_interval=30, socket_connect_timeout=5, socket_timeout=60,
+        socket_keepalive=True, retry=Retry(ExponentialWithJitterBackoff(cap=0.25, base=0.01), 3),
+    )  # fmt: skip
+
+
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    settings: Settings = app.state.settings
+    client = redis_client(settings.redis_url)
+    queue = Queue(client)
+    app.state.queue = queue
+    app.state.metrics = metrics_registry(queue)
+    app.state.sse_limiter = anyio.CapacityLimiter(SSE_THREADS)
+    app.state.previews = PreviewCache()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    thread = stop = None
+    if settings.assembler:
+        assembler = Assembler(
+            queue, settings.data_dir, settings.assemble_interval_s, settings.reconcile_interval_s
+        )
+        app.state.assembler = assembler
+        thread, stop = start_assembler(assembler)
+    try:
+        yield
+    finally:
+        if stop is not None:
+            stop.set()
+            thread.join(JOIN_TIMEOUT_S)
+        client.close()
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The API; `settings` default to the environment's (`get_settings()`)."""
+    app = FastAPI(
+        title="rayfarm",
+        summary="A render farm for the rayfarm ray tracer",
+        version="1",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings or get_settings()
+    install_error_handlers(app)
+    for module in (jobs, images, events, workers):
+        app.include_router(module.router, prefix=API)
+    app.include_router(health.router)
+    app.include_router(health.router, prefix=API, include_in_schema=False)
+    app.include_router(dashboard.router)
+    return app

@@ -1,0 +1,124 @@
+"""The assembler: stitches jobs whose tiles are all committed into image files, marks them done.
+
+It also reconciles every couple of seconds (re-queueing tiles lost from the streams). It is
+idempotent: files are written atomically (temp file, then rename) before `mark_done`, which only
+a live job accepts, so two assemblers, or a restart mid-assembly, only rewrite the same bytes.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import threading
+import time
+from pathlib import Path
+
+import redis
+
+from tracer.imageio import write_image
+from worker.queue import Queue
+
+from .imaging import image_path, job_dir, stitch
+
+log = logging.getLogger("rayfarm.assembler")
+INT32_MAX = 2**31 - 1
+
+
+class Assembler:
+    """`run(stop)` loops until `stop` is set; `assemble(job)` does one job."""
+
+    def __init__(
+        self,
+        queue: Queue,
+        data_dir: Path,
+        interval_s: float = 0.25,
+        reconcile_s: float = 2.0,
+    ) -> None:
+        self.queue = queue
+        self.data_dir = Path(data_dir)
+        self.interval_s = interval_s
+        self.reconcile_s = reconcile_s
+        self.assembled = 0  # jobs this instance marked done
+
+    def run(self, stop: threading.Event) -> None:
+        last_reconcile = float("-inf")
+        while not stop.is_set():
+            try:
+                if time.monotonic() - last_reconcile >= self.reconcile_s:
+                    requeued = self.queue.reconcile_all()
+                    last_reconcile = time.monotonic()
+                    if requeued:
+                        log.warning("re-queued %d lost tiles", requeued)
+                for job in self.queue.to_assemble():
+                    if stop.is_set():
+                        break
+                    self._assemble_logged(job)
+            except redis.RedisError as exc:
+                log.warning("Redis unavailable (%s); retrying", exc)
+                stop.wait(1.0)
+            except Exception:  # never let the thread die
+                log.exception("assembler loop failed; retrying")
+                stop.wait(1.0)
+            stop.wait(self.interval_s)
+
+    def _assemble_logged(self, job: str) -> None:
+        try:
+            self.assemble(job)
+        except redis.RedisError:
+            raise
+        except OSError:  # disk trouble: keep the job for the next round
+            log.exception("job %s: cannot write its image; will retry", job)
+
+    def assemble(self, job: str) -> str:
+        """Stitch and write the job's images, then mark it done. Returns what happened:
+        done, incomplete, gone, failed or the job's (finished) status."""
+        rec = self.queue.job(job)
+        if rec is None:
+            return "gone"
+        if rec["status"] not in ("queued", "rendering"):
+            return rec["status"]
+        total = rec["tiles_total"]
+        if self.queue.committed_tiles(job) != set(range(total)):
+            self.queue.reconcile(job)  # re-queues whatever is missing
+            return "incomplete"
+        width, height, size = rec["width"], rec["height"], rec["tile_size"]
+        try:
+            img = stitch(width, height, size, self.queue.tile_pixels(job))
+        except ValueError as exc:
+            log.error("job %s: %s", job, exc)
+            self.queue.fail(job, f"assembly failed: {exc}")
+            return "failed"
+        folder = job_dir(self.data_dir, job)
+        folder.mkdir(parents=True, exist_ok=True)
+        meta = _metadata(rec)
+        write_image(image_path(self.data_dir, job, "exr"), img, meta)
+        write_image(image_path(self.data_dir, job, "png"), img, meta)
+        status = self.queue.mark_done(job)
+        if status != "done":  # cancelled or failed meanwhile (or deleted): no images
+            shutil.rmtree(folder, ignore_errors=True)
+            return status
+        self.assembled += 1
+        log.info("job %s assembled (%dx%d, %d tiles)", job, width, height, total)
+        return "done"
+
+
+def _metadata(rec: dict) -> dict:
+    """Image attributes like `rayfarm render` writes, plus the job's own."""
+    rays = rec["rays"]
+    return {
+        "rayfarm:scene_hash": rec["scene"],
+        "rayfarm:spp": rec["spp"],
+        "rayfarm:max_depth": rec["max_depth"],
+        "rayfarm:rays": rays if rays <= INT32_MAX else float(rays),
+        "rayfarm:worker_seconds": float(rec["worker_seconds"]),
+        "rayfarm:job": rec["id"],
+        "rayfarm:tile_size": rec["tile_size"],
+    }
+
+
+def start_assembler(assembler: Assembler) -> tuple[threading.Thread, threading.Event]:
+    """Run the assembler in a daemon thread; set the returned event to stop it."""
+    stop = threading.Event()
+    thread = threading.Thread(target=assembler.run, args=(stop,), name="assembler", daemon=True)
+    thread.start()
+    return thread, stop

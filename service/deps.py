@@ -1,0 +1,34 @@
+"""FastAPI dependencies: what the routes take from the running app (tests may override them)."""
+
+from __future__ import annotations
+
+import anyio
+from fastapi import Request
+from prometheus_client import CollectorRegistry
+
+from worker.queue import Queue
+
+from .previews import PreviewCache
+from .settings import Settings
+
+
+def get_queue(request: Request) -> Queue:
+    """The process's Queue (one Redis connection pool), made by the app's lifespan."""
+    return request.app.state.queue
+
+
+def get_app_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_previews(request: Request) -> PreviewCache:
+    return request.app.state.previews
+
+
+def get_sse_limiter(request: Request) -> anyio.CapacityLimiter:
+    """The thread limiter for SSE's blocking reads (kept apart from the request pool's)."""
+    return request.app.state.sse_limiter
+
+
+def get_metrics_registry(request: Request) -> CollectorRegistry:
+    return request.app.state.metrics

@@ -1,0 +1,64 @@
+"""Server-sent events: a job's tiles and status changes, and the farm's job status changes."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import anyio
+from fastapi import APIRouter, Depends, Header
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+
+from worker.queue import Queue
+
+from ..deps import get_app_settings, get_queue, get_sse_limiter
+from ..errors import not_found
+from ..settings import Settings
+from ..sse import farm_events, job_events, valid_last_id
+from ..views import ErrorBody
+
+router = APIRouter(tags=["events"])
+QueueDep = Annotated[Queue, Depends(get_queue)]
+LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+LastEventId = Annotated[str | None, Header(alias="Last-Event-ID")]
+SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
+STREAM = {"content": {"text/event-stream": {}}, "description": "an SSE stream"}
+
+
+@router.get(
+    "/jobs/{job_id}/events",
+    response_class=StreamingResponse,
+    responses={200: STREAM, 404: {"model": ErrorBody, "description": "no such job"}},
+    summary="A job's events: `tile` per finished tile, `status` per status change",
+)
+async def job_event_stream(
+    job_id: str,
+    queue: QueueDep,
+    limiter: LimiterDep,
+    settings: SettingsDep,
+    last_event_id: LastEventId = None,
+) -> StreamingResponse:
+    """`event: tile` data {tile, rect [x0,y0,x1,y1], worker, tiles_done}; `event: status` data
+    {status, error}. `id:` is the Redis stream id: send it back as Last-Event-ID to resume. The
+    stream ends after the final status (done, failed, cancelled)."""
+    if await run_in_threadpool(queue.job, job_id) is None:
+        raise not_found("job", job_id)
+    events = job_events(queue, job_id, valid_last_id(last_event_id), limiter, settings.keepalive_s)
+    return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)
+
+
+@router.get(
+    "/events",
+    response_class=StreamingResponse,
+    responses={200: STREAM},
+    summary="The farm's events: `status` (with `job`) whenever a job's status changes",
+)
+async def farm_event_stream(
+    queue: QueueDep,
+    limiter: LimiterDep,
+    settings: SettingsDep,
+    last_event_id: LastEventId = None,
+) -> StreamingResponse:
+    events = farm_events(queue, valid_last_id(last_event_id), limiter, settings.keepalive_s)
+    return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)

@@ -1,0 +1,89 @@
+"""/api/v1/jobs/{id}/image and preview.png: the assembled image, and the image so far."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query, Response
+from fastapi.responses import FileResponse
+
+from worker.queue import Queue, Status
+
+from ..deps import get_app_settings, get_previews, get_queue
+from ..errors import ApiError, not_found
+from ..imaging import FORMATS, image_path, preview_png
+from ..previews import PreviewCache
+from ..settings import Settings
+from ..views import ErrorBody
+
+router = APIRouter(tags=["images"])
+QueueDep = Annotated[Queue, Depends(get_queue)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+IMAGE = {"image/png": {}, "image/x-exr": {}}
+
+
+@router.get(
+    "/jobs/{job_id}/image",
+    response_class=FileResponse,
+    responses={
+        200: {"content": IMAGE, "description": "the assembled image"},
+        400: {"model": ErrorBody, "description": "unknown format"},
+        404: {"model": ErrorBody, "description": "no such job"},
+        409: {"model": ErrorBody, "description": "the job is not done"},
+    },
+    summary="The assembled image (PNG: 8-bit sRGB; EXR: linear float32)",
+)
+def get_image(
+    job_id: str,
+    queue: QueueDep,
+    settings: SettingsDep,
+    fmt: Annotated[str, Query(alias="format", description="png or exr")] = "png",
+) -> FileResponse:
+    rec = queue.job(job_id)
+    if rec is None:
+        raise not_found("job", job_id)
+    asked, fmt = fmt, fmt.lower()
+    if fmt not in FORMATS:
+        msg = f"unknown format {asked!r} (use png or exr)"
+        raise ApiError(400, msg, [{"loc": "query.format", "msg": msg}])
+    if rec["status"] != Status.DONE:
+        progress = rec["tiles_done"] / rec["tiles_total"] if rec["tiles_total"] else 0.0
+        msg = f"job {job_id} is {rec['status']} ({progress:.0%} of its tiles rendered)"
+        raise ApiError(409, f"{msg}: the image is there once the job is done",
+                       [{"loc": "status", "msg": msg}], status=rec["status"],
+                       progress=progress)  # fmt: skip
+    path = image_path(settings.data_dir, job_id, fmt)
+    if not path.is_file():
+        raise ApiError(404, f"the image file of job {job_id} is missing from the data folder")
+    return FileResponse(path, media_type=FORMATS[fmt], filename=f"{rec['name'] or job_id}.{fmt}",
+                        content_disposition_type="inline")  # fmt: skip
+
+
+@router.get(
+    "/jobs/{job_id}/preview.png",
+    response_class=Response,
+    responses={
+        200: {"content": {"image/png": {}}, "description": "the tiles rendered so far"},
+        404: {"model": ErrorBody, "description": "no such job"},
+    },
+    summary="The image as far as it is rendered (unrendered tiles are a checkerboard)",
+)
+def get_preview(
+    job_id: str,
+    queue: QueueDep,
+    settings: SettingsDep,
+    previews: Annotated[PreviewCache, Depends(get_previews)],
+) -> Response:
+    rec = queue.job(job_id)
+    if rec is None:
+        raise not_found("job", job_id)
+    headers = {"Cache-Control": "no-store"}
+    final = image_path(settings.data_dir, job_id, "png")
+    if rec["status"] == Status.DONE and final.is_file():
+        return FileResponse(final, media_type="image/png", headers=headers)
+    png = previews.get(job_id, rec["tiles_done"])
+    if png is None:
+        pixels = queue.tile_pixels(job_id)
+        png = preview_png(rec["width"], rec["height"], rec["tile_size"], pixels)
+        previews.put(job_id, rec["tiles_done"], png)
+    return Response(png, media_type="image/png", headers=headers)

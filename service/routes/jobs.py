@@ -1,0 +1,244 @@
+"""/api/v1/jobs: submitting, listing, inspecting, cancelling and deleting jobs."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from starlette.formparsers import MultiPartException, MultiPartParser
+from starlette.requests import ClientDisconnect
+
+from worker.queue import FINISHED, LIVE, Queue
+
+from ..deps import get_app_settings, get_previews, get_queue
+from ..errors import ApiError, not_found
+from ..imaging import job_dir
+from ..previews import PreviewCache
+from ..settings import Settings
+from ..submit import submit_job
+from ..uploads import (
+    JSON_TYPES,
+    MULTIPART,
+    YAML_TYPES,
+    ZIP_TYPES,
+    ByteCounter,
+    Limits,
+    Part,
+    check_content_length,
+    media_type,
+    parse_options,
+    unsupported,
+    upload_from_body,
+    upload_from_parts,
+)
+from ..views import ErrorBody, Job, job_view
+
+router = APIRouter(tags=["jobs"])
+QueueDep = Annotated[Queue, Depends(get_queue)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+MAX_FIELDS = 16  # plain (non-file) form fields: tile_size, priority, name, scene
+DRAIN_CAP = 64 << 20  # after an early 4xx, read (and drop) this much more so the client sees it
+ERRORS = {
+    code: {"model": ErrorBody, "description": text}
+    for code, text in [
+        (400, "malformed body, or a zip entry with a bad path"),
+        (404, "no such job"),
+        (409, "the job's state does not allow this"),
+        (413, "the body, or the unpacked zip, is too large"),
+        (415, "unsupported content type or scene format"),
+        (422, "invalid scene or fields; `errors` lists each problem's location"),
+    ]
+}
+UPLOAD_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "application/json": {"schema": {"type": "object", "description": "scene-v1"}},
+            "application/yaml": {"schema": {"type": "string", "description": "scene-v1"}},
+            "application/zip": {"schema": {"type": "string", "format": "binary"}},
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": ["scene"],
+                    "properties": {
+                        "scene": {"type": "string", "format": "binary",
+                                  "description": "a .json/.yaml scene document or a .zip"},
+                        "assets": {"type": "array",
+                                   "items": {"type": "string", "format": "binary"},
+                                   "description": "referenced files; filename = relative path"},
+                        "tile_size": {"type": "integer", "minimum": 1, "maximum": 1024},
+                        "priority": {"type": "integer", "minimum": -1000, "maximum": 1000},
+                        "name": {"type": "string", "maxLength": 200},
+                    },
+                }
+            },
+        },
+    }
+}  # fmt: skip
+
+
+def _limits(settings: Settings) -> Limits:
+    return Limits(settings.max_upload_bytes, settings.max_unpacked_bytes, settings.max_zip_entries)
+
+
+async def _counted(stream: AsyncIterator[bytes], counter: ByteCounter) -> AsyncIterator[bytes]:
+    async for chunk in stream:
+        counter.add(len(chunk))
+        yield chunk
+
+
+async def _drain(stream: AsyncIterator[bytes]) -> None:
+    """Read what the client still sends (up to a cap) so that it gets to read our answer."""
+    seen = 0
+    try:
+        async for chunk in stream:
+            seen += len(chunk)
+            if seen > DRAIN_CAP:
+                break
+    except (ClientDisconnect, RuntimeError):
+        pass
+
+
+async def _read_parts(request: Request, stream: AsyncIterator[bytes], limits: Limits) -> list[Part]:
+    parser = MultiPartParser(
+        request.headers,
+        _counted(stream, ByteCounter(limits.max_upload_bytes)),
+        max_files=limits.max_zip_entries + 1,
+        max_fields=MAX_FIELDS,
+        max_part_size=limits.max_upload_bytes,
+    )
+    try:
+        form = await parser.parse()
+    except MultiPartException as exc:
+        raise ApiError(400, f"malformed multipart body: {exc.message}",
+                       [{"loc": "body", "msg": exc.message}]) from None  # fmt: skip
+    parts = []
+    for name, value in form.multi_items():
+        if isinstance(value, str):
+            parts.append(Part(name, value.encode()))
+        else:
+            data = await value.read()
+            parts.append(Part(name, data, value.filename, value.content_type))
+            await value.close()
+    return parts
+
+
+@router.post(
+    "/jobs",
+    status_code=201,
+    response_model=Job,
+    responses={k: v for k, v in ERRORS.items() if k != 404 and k != 409},
+    openapi_extra=UPLOAD_BODY,
+    summary="Submit a scene as a new job",
+)
+async def create_job(
+    request: Request,
+    response: Response,
+    queue: QueueDep,
+    settings: SettingsDep,
+    tile_size: Annotated[int | None, Query(ge=1, le=1024, description="tile edge")] = None,
+    priority: Annotated[int | None, Query(ge=-1000, le=1000, description="higher first")] = None,
+    name: Annotated[str | None, Query(max_length=200)] = None,
+) -> dict:
+    """The body is a scene document (JSON/YAML), a zip, or multipart/form-data (part `scene`,
+    parts `assets`). 201 with the job and a Location header; on any error nothing is queued."""
+    limits = _limits(settings)
+    ctype = request.headers.get("content-type")
+    mtype = media_type(ctype)
+    stream = request.stream()
+    try:
+        check_content_length(request.headers.get("content-length"), limits.max_upload_bytes)
+        fields: dict[str, str] = {}
+        if mtype == MULTIPART:
+            parts = await _read_parts(request, stream, limits)
+            upload, fields = await run_in_threadpool(upload_from_parts, parts, limits)
+        elif mtype in JSON_TYPES + YAML_TYPES + ZIP_TYPES:
+            body = bytearray()
+            async for chunk in _counted(stream, ByteCounter(limits.max_upload_bytes)):
+                body += chunk
+            upload = await run_in_threadpool(upload_from_body, ctype, bytes(body), limits)
+        else:
+            raise unsupported(f"content type {mtype or '(none)'!r}")
+    except ApiError:
+        await _drain(stream)
+        raise
+    query = {"tile_size": tile_size, "priority": priority, "name": name}
+    options = parse_options(query | {k: v for k, v in fields.items() if v.strip()},
+                            settings.default_tile)  # fmt: skip
+    job = await run_in_threadpool(submit_job, queue, upload, options)
+    rec = await run_in_threadpool(queue.job, job)
+    response.headers["Location"] = f"/api/v1/jobs/{job}"
+    return job_view(rec)
+
+
+@router.get("/jobs", response_model=list[Job], summary="The jobs, newest first")
+def list_jobs(
+    queue: QueueDep,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> list[dict]:
+    out = []
+    for job in queue.job_ids(offset=offset, limit=limit):
+        rec = queue.job(job)
+        if rec is not None:  # deleted between the two reads
+            out.append(job_view(rec))
+    return out
+
+
+def _job_or_404(queue: Queue, job_id: str) -> dict:
+    rec = queue.job(job_id)
+    if rec is None:
+        raise not_found("job", job_id)
+    return rec
+
+
+@router.get("/jobs/{job_id}", response_model=Job, responses={404: ERRORS[404]})
+def get_job(job_id: str, queue: QueueDep) -> dict:
+    return job_view(_job_or_404(queue, job_id))
+
+
+@router.post(
+    "/jobs/{job_id}/cancel",
+    response_model=Job,
+    responses={404: ERRORS[404], 409: ERRORS[409]},
+    summary="Stop a job: queued tiles are dropped, running ones discarded",
+)
+def cancel_job(job_id: str, queue: QueueDep) -> dict:
+    rec = _job_or_404(queue, job_id)
+    if rec["status"] in FINISHED:
+        raise _finished(job_id, rec["status"])
+    status = queue.cancel(job_id)
+    if status != "cancelled":  # it finished meanwhile
+        raise _finished(job_id, status)
+    return job_view(_job_or_404(queue, job_id))
+
+
+def _finished(job_id: str, status: str) -> ApiError:
+    return ApiError(409, f"job {job_id} is already {status}",
+                    [{"loc": "status", "msg": f"job is {status}"}], status=status)  # fmt: skip
+
+
+@router.delete(
+    "/jobs/{job_id}",
+    status_code=204,
+    response_class=Response,
+    responses={404: ERRORS[404], 409: ERRORS[409]},
+    summary="Remove a finished or cancelled job and its data",
+)
+def delete_job(
+    job_id: str,
+    queue: QueueDep,
+    settings: SettingsDep,
+    previews: Annotated[PreviewCache, Depends(get_previews)],
+) -> Response:
+    rec = _job_or_404(queue, job_id)
+    if rec["status"] in LIVE or not queue.delete(job_id):
+        rec = _job_or_404(queue, job_id)
+        msg = f"job {job_id} is {rec['status']}: cancel it first"
+        raise ApiError(409, msg, [{"loc": "status", "msg": msg}], status=rec["status"])
+    shutil.rmtree(job_dir(settings.data_dir, job_id), ignore_errors=True)
+    previews.drop(job_id)
+    return Response(status_code=204)

@@ -1,0 +1,26 @@
+"""/api/v1/workers: the workers seen lately, with their heartbeat and what they are doing."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query
+
+from worker.queue import Queue
+
+from ..deps import get_queue
+from ..views import Worker, worker_view
+
+router = APIRouter(tags=["workers"])
+
+
+@router.get("/workers", response_model=list[Worker], summary="Workers seen in the last hour")
+def list_workers(
+    queue: Annotated[Queue, Depends(get_queue)],
+    alive: Annotated[bool | None, Query(description="only live (true) or dead (false)")] = None,
+) -> list[dict]:
+    """Live workers first. `alive` is false once a worker missed three heartbeats or exited."""
+    out = [worker_view(w) for w in queue.workers()]
+    if alive is not None:
+        out = [w for w in out if w["alive"] == alive]
+    return sorted(out, key=lambda w: (not w["alive"], w["id"]))

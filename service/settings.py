@@ -1,0 +1,61 @@
+"""The service's settings, read from environment variables (nothing is read at import time)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import BaseModel, ConfigDict, Field
+
+MiB = 1024 * 1024
+
+# environment variable → Settings field
+ENV = {
+    "REDIS_URL": "redis_url",
+    "RAYFARM_DATA": "data_dir",
+    "RAYFARM_MAX_UPLOAD_BYTES": "max_upload_bytes",
+    "RAYFARM_MAX_UNPACKED_BYTES": "max_unpacked_bytes",
+    "RAYFARM_MAX_ZIP_ENTRIES": "max_zip_entries",
+    "RAYFARM_DEFAULT_TILE": "default_tile",
+    "RAYFARM_ASSEMBLER": "assembler",
+}
+
+
+class Settings(BaseModel):
+    """What the API process needs to know. Build one with `Settings.from_env()` or directly."""
+
+    model_config = ConfigDict(frozen=True)
+
+    redis_url: str = "redis://127.0.0.1:6379/0"
+    data_dir: Path = Path("rayfarm-data")  # assembled images: data_dir/jobs/{id}/image.{exr,png}
+    max_upload_bytes: int = Field(64 * MiB, ge=1)  # a request body larger than this is a 413
+    max_unpacked_bytes: int = Field(256 * MiB, ge=1)  # total bytes unpacked from one zip
+    max_zip_entries: int = Field(1000, ge=1)
+    default_tile: int = Field(64, ge=1, le=1024)
+    assembler: bool = True  # run the assembler thread in this process
+    assemble_interval_s: float = Field(0.25, gt=0)  # the assembler's polling period
+    reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles
+    keepalive_s: float = Field(15.0, gt=0)  # SSE comment line period
+
+    @classmethod
+    def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:
+        """Settings from the environment; unset variables keep their defaults."""
+        env = os.environ if environ is None else environ
+        values: dict[str, str | bool] = {}
+        for var, field in ENV.items():
+            raw = env.get(var)
+            if raw is None or raw == "":
+                continue
+            if field == "assembler":
+                values[field] = raw.strip().lower() not in ("0", "false", "no", "off")
+            else:
+                values[field] = raw
+        return cls.model_validate(values)
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process's settings from its environment, read once on first use."""
+    return Settings.from_env()

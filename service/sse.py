@@ -1,0 +1,96 @@
+"""Server-sent events from the Redis event streams.
+
+Each SSE `id:` is the Redis stream entry id, so a client reconnecting with `Last-Event-ID` resumes
+right after the last event it saw, across API restarts. The blocking XREADs run in worker threads
+(their own capacity limiter, so open streams never starve the request thread pool); a comment
+line keeps idle connections open. A job's stream ends after its final status event.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import AsyncIterator
+from typing import Any
+
+import anyio
+import anyio.to_thread
+
+from worker.queue import FINISHED, Queue
+
+_STREAM_ID = re.compile(r"^\d+-\d+$")
+FINAL = {s.value for s in FINISHED}
+DRAIN_MS = 1  # XREAD BLOCK 0 would wait forever; 1 ms is "whatever is there now"
+
+
+def valid_last_id(value: str | None) -> str | None:
+    """A Last-Event-ID that is a Redis stream id, else None (start from the beginning)."""
+    value = (value or "").strip()
+    return value if _STREAM_ID.match(value) else None
+
+
+def format_event(event_id: str, fields: dict[str, str]) -> tuple[str, str]:
+    """(event name, SSE text) of one stream entry."""
+    kind = fields.get("type", "message")
+    if kind == "tile":
+        data: dict[str, Any] = {
+            "tile": int(fields.get("tile", -1)),
+            "rect": json.loads(fields["rect"]) if fields.get("rect") else None,
+            "worker": fields.get("worker", ""),
+            "tiles_done": int(fields.get("tiles_done", 0)),
+        }
+    elif kind == "status":
+        data = {"status": fields.get("status", ""), "error": fields.get("error") or None}
+        if "job" in fields:
+            data["job"] = fields["job"]
+    else:
+        data = dict(fields)
+    text = f"id: {event_id}\nevent: {kind}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+    return kind, text
+
+
+async def job_events(
+    queue: Queue,
+    job: str,
+    last_id: str | None,
+    limiter: anyio.CapacityLimiter,
+    keepalive_s: float = 15.0,
+) -> AsyncIterator[str]:
+    """A job's events after last_id; ends after the final status event (or once the job has
+    finished and everything up to now was sent)."""
+    last = last_id or "0-0"
+    yield "retry: 2000\n\n"
+    while True:
+        rec = await anyio.to_thread.run_sync(queue.job, job, limiter=limiter)
+        finished = rec is None or rec["status"] in FINAL
+        block = DRAIN_MS if finished else int(keepalive_s * 1000)
+        events = await anyio.to_thread.run_sync(queue.events, job, last, block, limiter=limiter)
+        for event_id, fields in events:
+            last = event_id
+            kind, text = format_event(event_id, fields)
+            yield text
+            if kind == "status" and fields.get("status") in FINAL:
+                return
+        if not events:
+            if finished:  # its final event was before last_id: nothing more will come
+                return
+            yield ": keep-alive\n\n"
+
+
+async def farm_events(
+    queue: Queue,
+    last_id: str | None,
+    limiter: anyio.CapacityLimiter,
+    keepalive_s: float = 15.0,
+) -> AsyncIterator[str]:
+    """Farm-wide events (job status changes) after last_id, or from now on. Never ends."""
+    last = last_id or await anyio.to_thread.run_sync(queue.last_event_id, None, limiter=limiter)
+    yield "retry: 2000\n\n"
+    block = int(keepalive_s * 1000)
+    while True:
+        events = await anyio.to_thread.run_sync(queue.events, None, last, block, limiter=limiter)
+        for event_id, fields in events:
+            last = event_id
+            yield format_event(event_id, fields)[1]
+        if not events:
+            yield ": keep-alive\n\n"

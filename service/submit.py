@@ -1,0 +1,122 @@
+"""Validating an uploaded scene completely, then queueing it: nothing is queued on any error.
+
+Validation writes the uploaded files to a temporary folder, loads the document against it
+(`load_scene`), checks that every file a mesh reads was uploaded, and builds the `World` (which
+loads the meshes and proves the scene traceable). Only then is the scene stored under its content
+hash and the job created (one MULTI/EXEC in `Queue.create_job`).
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+from tracer.scene import Scene, SceneError, canonical_json, load_scene, mesh_files, scene_hash
+from tracer.world import World
+from worker.queue import Queue
+
+from .errors import ApiError, error_at
+from .uploads import JobOptions, Upload
+
+log = logging.getLogger("rayfarm.service")
+
+
+@dataclass(frozen=True)
+class CheckedScene:
+    """A scene proven traceable: its content hash, canonical document and the files it reads."""
+
+    scene: Scene
+    hash: str
+    doc_json: str
+    assets: dict[str, bytes]
+
+
+def _invalid(doc_name: str, errors: list[dict]) -> ApiError:
+    shown = "; ".join(f"{e['loc']}: {e['msg']}" if e["loc"] else e["msg"] for e in errors[:3])
+    more = f" (and {len(errors) - 3} more)" if len(errors) > 3 else ""
+    return ApiError(422, f"invalid scene {doc_name!r}: {shown}{more}", errors)
+
+
+def write_assets(folder: Path, assets: dict[str, bytes]) -> None:
+    """Write the (already path-checked) files under folder."""
+    for rel, data in assets.items():
+        dest = folder.joinpath(*PurePosixPath(rel).parts)
+        try:
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(data)
+        except OSError as exc:  # e.g. 'a' uploaded as a file and as a folder ('a/b')
+            msg = f"cannot store this file: {exc.strerror or exc}"
+            raise error_at(422, f"assets:{rel}", msg) from None
+
+
+def _load(upload: Upload, workdir: Path, base: Path) -> Scene:
+    """load_scene of the document, strictly as JSON or YAML when its kind is known (written to
+    a file whose suffix says so), else by content; locations name the upload, not the file."""
+    if upload.kind is None:
+        return load_scene(upload.doc, base_dir=base)
+    path = workdir / f"scene.{upload.kind}"
+    path.write_bytes(upload.doc)
+    try:
+        return load_scene(path, base_dir=base)
+    except SceneError as exc:
+        for e in exc.errors:
+            e["loc"] = e["loc"].replace(str(path), upload.doc_name)
+        raise
+
+
+def check_scene(upload: Upload, workdir: Path) -> CheckedScene:
+    """Validate the upload fully (see the module docstring) using the empty folder workdir."""
+    base = workdir.resolve() / "files"
+    base.mkdir()
+    write_assets(base, upload.assets)
+    try:
+        scene = _load(upload, workdir, base)
+        files = mesh_files(scene)
+    except SceneError as exc:
+        raise _invalid(upload.doc_name, exc.errors) from None
+    missing, used = [], {}
+    for loc, path in files:
+        if not path.is_relative_to(base):  # e.g. a .gltf buffer uri with '..'
+            missing.append({"loc": loc, "msg": f"reads {path.name!r} from outside the upload"})
+            continue
+        rel = path.relative_to(base).as_posix()
+        if path.is_file():
+            used[rel] = path.read_bytes()
+        else:
+            uploaded = ", ".join(sorted(upload.assets)[:10]) or "none"
+            msg = f"mesh file {rel!r} is referenced but was not uploaded (uploaded: {uploaded})"
+            missing.append({"loc": loc, "msg": msg})
+    if missing:
+        raise _invalid(upload.doc_name, missing)
+    try:
+        World(scene)
+        digest = scene_hash(scene)
+    except SceneError as exc:
+        raise _invalid(upload.doc_name, exc.errors) from None
+    except Exception as exc:  # a mesh library's own error: still the upload's fault
+        log.info("scene %r does not build", upload.doc_name, exc_info=True)
+        errors = [{"loc": "", "msg": f"cannot build the scene: {exc}"}]
+        raise _invalid(upload.doc_name, errors) from None
+    return CheckedScene(scene, digest, canonical_json(scene).decode(), used)
+
+
+def submit_job(queue: Queue, upload: Upload, options: JobOptions) -> str:
+    """Validate, store the scene, create the job; returns the job id. Blocking: run in a thread."""
+    with tempfile.TemporaryDirectory(prefix="rayfarm-upload-") as tmp:
+        checked = check_scene(upload, Path(tmp))
+    image = checked.scene.image
+    name = options.name or (PurePosixPath(upload.doc_name).stem if upload.doc_name != "document"
+                            else "")  # fmt: skip
+    queue.put_scene(checked.hash, checked.doc_json, checked.assets)
+    return queue.create_job(
+        checked.hash,
+        image.width,
+        image.height,
+        options.tile_size,
+        name=name,
+        priority=options.priority,
+        spp=image.spp,
+        max_depth=image.max_depth,
+    )
