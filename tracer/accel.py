@@ -73,18 +73,55 @@ class EmbreeMesh:
         return res >= 0
 
 
+def _pairs_after(count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For sorted positions k with count[k] followers to pair with: (k, k + 1 + m) pairs."""
+    first = np.repeat(np.arange(len(count)), count)
+    offs = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
+    return first, first + 1 + offs
+
+
 def overlap_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """All (i, j), i != j, whose boxes [lo, hi] overlap: sort and sweep on x, then test y and z."""
+    """All (i, j), i != j, whose boxes [lo, hi] overlap (both orders).
+
+    Candidates come from a uniform grid (cell = twice the median box size): every box is
+    listed in each cell it touches, pairs are formed within cells, deduplicated and tested
+    exactly. Boxes spanning many cells are few; they are tested against every box."""
     n = len(lo)
-    order = np.argsort(lo[:, 0], kind="stable")
-    xs = lo[order, 0]
-    end = np.searchsorted(xs, hi[order, 0], side="right")
-    count = end - np.arange(n) - 1
-    i_sorted = np.repeat(np.arange(n), count)
-    offs = np.arange(i_sorted.size) - np.repeat(np.cumsum(count) - count, count)
-    j_sorted = i_sorted + 1 + offs
-    i, j = order[i_sorted], order[j_sorted]
-    ok = ((lo[i, 1:] <= hi[j, 1:]) & (lo[j, 1:] <= hi[i, 1:])).all(axis=1)
+    if n < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ext = (hi - lo).max(axis=1)
+    cell = max(float(np.median(ext)) * 2.0, 1e-300)
+    c0 = np.floor((lo - lo.min(axis=0)) / cell).astype(np.int64)
+    c1 = np.floor((hi - lo.min(axis=0)) / cell).astype(np.int64)
+    span = c1 - c0 + 1
+    ncell = span.prod(axis=1)
+    big = ncell > 64
+    small = np.flatnonzero(~big)
+    # (cell key, box) for every cell of every small box
+    reps = ncell[small]
+    box = np.repeat(small, reps)
+    k = np.arange(box.size) - np.repeat(np.cumsum(reps) - reps, reps)
+    sp = span[box]
+    cx = c0[box, 0] + k % sp[:, 0]
+    cy = c0[box, 1] + (k // sp[:, 0]) % sp[:, 1]
+    cz = c0[box, 2] + k // (sp[:, 0] * sp[:, 1])
+    dims = c1.max(axis=0) + 1
+    key = (cx * dims[1] + cy) * dims[2] + cz
+    order = np.lexsort((box, key))
+    key, box = key[order], box[order]
+    group_end = np.searchsorted(key, key, side="right")
+    a, b = _pairs_after(group_end - np.arange(key.size) - 1)
+    i, j = box[a], box[b]
+    bigs = np.flatnonzero(big)
+    if bigs.size:
+        i = np.concatenate([i, np.repeat(bigs, n)])
+        j = np.concatenate([j, np.tile(np.arange(n), bigs.size)])
+    i, j = np.minimum(i, j), np.maximum(i, j)
+    keep = i != j
+    code = np.sort(i[keep] * n + j[keep])  # sort-based dedupe: np.unique hashes, ~10x slower
+    code = code[np.r_[True, code[1:] != code[:-1]]] if code.size else code
+    i, j = code // n, code % n
+    ok = ((lo[i] <= hi[j]) & (lo[j] <= hi[i])).all(axis=1)
     i, j = i[ok], j[ok]
     return np.concatenate([i, j]), np.concatenate([j, i])
 

@@ -329,40 +329,57 @@ class Polygon(BaseModel):
     vertices: Annotated[list[Vec3], Field(min_length=3)]
     material: str
 
-    @model_validator(mode="after")
-    def _check(self) -> "Polygon":
-        pts = np.asarray(self.vertices, dtype=np.float64)
-        pts = pts - pts.mean(0)  # centred: a small polygon far from the origin keeps its area
-        extent = float(np.abs(pts).max())
-        if extent == 0.0:
-            raise _semantic([("vertices", "polygon is degenerate: all vertices coincide")])
-        pts = pts / extent  # work at unit scale: no overflow or underflow whatever the units
-        size = float(np.linalg.norm(pts.max(0) - pts.min(0)))  # bounding-box diagonal
-        if size == 0.0:
-            raise _semantic([("vertices", "polygon is degenerate: all vertices coincide")])
-        # Newell's area vector: zero for collinear (or self-cancelling) vertices, no normal then
-        nxt = np.roll(pts, -1, axis=0)
-        area = 0.5 * float(np.linalg.norm(np.cross(pts, nxt).sum(0)))
-        if area <= 1e-12 * size * size:
-            raise _semantic(
-                [("vertices", "polygon is degenerate: zero area (collinear vertices?)")]
-            )
-        centred = pts - pts.mean(0)
-        normal = np.linalg.svd(centred)[2][2]  # least-squares plane through the centroid
-        dist = np.abs(centred @ normal)
-        worst = int(dist.argmax())
-        if dist[worst] > 1e-6 * size:
-            raise _semantic(
-                [
-                    (
-                        "vertices",
-                        f"polygon vertices are not coplanar: vertex {worst} is "
-                        f"{dist[worst] * extent:.3g} from the best-fit plane "
-                        f"(tolerance {1e-6 * size * extent:.3g})",
-                    )
-                ]
-            )
-        return self
+    # planarity and area are checked for all polygons at once, in Scene._check
+
+
+def _raw_polygon_issues(data: Mapping) -> list[tuple[str, str]]:
+    """polygon_issues of a document that failed validation, for its well-formed polygons."""
+    objs = data.get("objects")
+    if not isinstance(objs, list):
+        return []
+    good = []
+    for i, o in enumerate(objs):
+        verts = o.get("vertices") if isinstance(o, Mapping) and o.get("type") == "polygon" else None
+        try:
+            arr = np.asarray(verts, dtype=np.float64)
+        except (TypeError, ValueError):
+            continue
+        if arr.ndim == 2 and arr.shape[0] >= 3 and arr.shape[1] == 3 and np.isfinite(arr).all():
+            good.append((i, arr.tolist()))
+    return polygon_issues(good)
+
+
+def polygon_issues(polys: list[tuple[int, list]]) -> list[tuple[str, str]]:
+    """(loc, message) for degenerate or non-planar polygons, checked in batches of equal vertex
+    count: (object index, vertices) pairs in; a scene may hold thousands (SPD's gears)."""
+    issues: list[tuple[str, str]] = []
+    groups: dict[int, list[tuple[int, list]]] = {}
+    for item in polys:
+        groups.setdefault(len(item[1]), []).append(item)
+    for group in groups.values():
+        idx = [i for i, _ in group]
+        pts = np.asarray([v for _, v in group], dtype=np.float64)  # (k, m, 3)
+        pts = pts - pts.mean(axis=1, keepdims=True)  # centred: small polygons far away keep area
+        extent = np.abs(pts).max(axis=(1, 2))
+        safe = np.where(extent > 0.0, extent, 1.0)
+        pts = pts / safe[:, None, None]  # unit scale: no overflow or underflow whatever the units
+        size = np.linalg.norm(pts.max(axis=1) - pts.min(axis=1), axis=1)  # box diagonal
+        nxt = np.roll(pts, -1, axis=1)
+        area = 0.5 * np.linalg.norm(np.cross(pts, nxt).sum(axis=1), axis=1)
+        normal = np.linalg.svd(pts)[2][:, 2]  # least-squares plane through the centroid
+        dist = np.abs(np.einsum("kmj,kj->km", pts, normal))
+        worst = dist.argmax(axis=1)
+        for k, i in enumerate(idx):
+            loc = f"objects.{i}.vertices"
+            if extent[k] == 0.0 or size[k] == 0.0:
+                issues.append((loc, "polygon is degenerate: all vertices coincide"))
+            elif area[k] <= 1e-12 * size[k] * size[k]:
+                issues.append((loc, "polygon is degenerate: zero area (collinear vertices?)"))
+            elif dist[k, worst[k]] > 1e-6 * size[k]:
+                issues.append((loc, f"polygon vertices are not coplanar: vertex {worst[k]} is "
+                               f"{dist[k, worst[k]] * extent[k]:.3g} from the best-fit plane "
+                               f"(tolerance {1e-6 * size[k] * extent[k]:.3g})"))  # fmt: skip
+    return issues
 
 
 class Triangles(BaseModel):
@@ -460,8 +477,11 @@ class Scene(BaseModel):
             for i, obj in enumerate(self.objects)
             if obj.material not in self.materials
         ]
+        issues += polygon_issues(
+            [(i, obj.vertices) for i, obj in enumerate(self.objects) if obj.type == "polygon"]
+        )
         if issues:
-            raise _semantic(issues)
+            raise _semantic(issues[: _MAX_ISSUES * 5])
         return self
 
     @property
@@ -778,6 +798,10 @@ def load_scene(
         scene = Scene.model_validate(dict(data))
     except ValidationError as exc:
         errors = _convert_errors(exc)
+        # the batched polygon checks run after field validation: report them with the rest
+        known = {e["loc"] for e in errors}
+        errors += [{"loc": loc, "msg": msg} for loc, msg in _raw_polygon_issues(data)
+                   if loc not in known]  # fmt: skip
         raise SceneError(relocate(errors) if relocate else errors) from None
     if base_dir is not None:
         scene._base_dir = Path(base_dir)

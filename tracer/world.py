@@ -18,7 +18,7 @@ from .camera import Camera
 from .geometry import cone as cone_geo
 from .geometry import proxies
 from .geometry import sphere as sphere_geo
-from .geometry.polygon import Polygons, is_convex, newell_normal
+from .geometry.polygon import Polygons, convex_mask, newell_normals
 from .intersect import CONE, PLANE, POLYGON, SPHERE, TRIANGLE, Geometry, Hits
 from .loaders.meshes import object_arrays
 from .vec import normalize
@@ -179,18 +179,27 @@ class World:
         r1 = np.array([c[3] for c in cones], float) / self.scale
         slope = (r1 - r0) / np.where(ch > 0, ch, 1.0)
         self.cone_mat = np.array([c[4] for c in cones], np.int64)
-        # polygons: convex ones become exact triangle fans, the rest keep the crossing test
+        # polygons: convex ones become exact triangle fans, the rest keep the crossing test;
+        # processed in batches of equal vertex count (gears has 9,345 polygons)
         concave, concave_mat = [], []
-        for v, m in polys:
-            v = loc(v)
-            nrm = newell_normal(v)
-            if is_convex(v, nrm):
-                k = len(v)
-                fan = np.stack([np.zeros(k - 2, int), np.arange(1, k - 1), np.arange(2, k)], 1)
-                tris.append((v, fan, None, m, True))
-            else:
-                concave.append(v)
-                concave_mat.append(m)
+        by_size: dict[int, list[int]] = {}
+        for i, (v, _) in enumerate(polys):
+            by_size.setdefault(len(v), []).append(i)
+        for m_count, ids in by_size.items():
+            batch = loc(np.stack([polys[i][0] for i in ids]))
+            mats = np.array([polys[i][1] for i in ids], np.int64)
+            convex = convex_mask(batch, newell_normals(batch))
+            fan = np.stack([np.zeros(m_count - 2, int), np.arange(1, m_count - 1),
+                            np.arange(2, m_count)], 1)  # fmt: skip
+            if convex.any():
+                cb_ = batch[convex]
+                k = len(cb_)
+                faces = (fan[None] + (np.arange(k) * m_count)[:, None, None]).reshape(-1, 3)
+                tris.append((cb_.reshape(-1, 3), faces, None, np.repeat(mats[convex],
+                             m_count - 2), True))  # fmt: skip
+            for j in np.flatnonzero(~convex):
+                concave.append(batch[j])
+                concave_mat.append(int(mats[j]))
         self.poly_mat = np.array(concave_mat, np.int64)
         polyset = Polygons.build(concave)
         # exact triangles
@@ -205,7 +214,7 @@ class World:
             corners, ng, f = corners[good], ng[good] / area[good][:, None], f[good]
             tv.append(corners)
             tn.append(ng)
-            tmat.append(np.full(len(f), m, np.int64))
+            tmat.append(np.full(len(f), m, np.int64) if np.isscalar(m) else np.asarray(m)[good])
             vsets.append(normalize(np.asarray(vn, float)[f.ravel()]).reshape(-1, 3, 3)
                          if vn is not None else np.repeat(ng[:, None, :], 3, axis=1))  # fmt: skip
         if tv:
@@ -247,18 +256,19 @@ class World:
             groups.append(proxies.polygon_hulls(concave, geo.polys.normal) + (False,))
         if not groups:
             return np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+        balls_c, balls_r = [], []
         for v, f, owner, vol in groups:
             k = int(owner.max()) + 1
             parts_v.append(v)
             parts_f.append(f + vbase)
             parts_o.append(owner + base_id)
-            tri = v[f]
-            lo_k = np.full((k, 3), np.inf)
-            hi_k = np.full((k, 3), -np.inf)
-            np.minimum.at(lo_k, owner, tri.min(axis=1))
-            np.maximum.at(hi_k, owner, tri.max(axis=1))
+            per = v.reshape(k, -1, 3)  # every group lays out its vertices primitive by primitive
+            lo_k, hi_k = per.min(axis=1), per.max(axis=1)
+            centre = (lo_k + hi_k) / 2.0
             lo.append(lo_k)
             hi.append(hi_k)
+            balls_c.append(centre)
+            balls_r.append(np.sqrt(((per - centre[:, None, :]) ** 2).sum(axis=2).max(axis=1)))
             volumetric.append(np.full(k, vol))
             base_id += k
             vbase += len(v)
@@ -267,10 +277,7 @@ class World:
         hv = np.concatenate(parts_v)
         owner = np.concatenate(parts_o)
         hf = np.concatenate(parts_f)
-        ball_c = (lo + hi) / 2.0
-        ball_r = np.zeros(len(lo))
-        face_r = np.linalg.norm(hv[hf] - ball_c[owner][:, None, :], axis=2).max(axis=1)
-        np.maximum.at(ball_r, owner, face_r)
+        ball_c, ball_r = np.concatenate(balls_c), np.concatenate(balls_r)
         shell = np.zeros(len(lo))
         shell[: geo.n_spheres] = geo.sph_radius
         geo.nbr_start, geo.nbr = neighbour_table(lo, hi, volumetric, ball_c, ball_r, shell)
