@@ -27,8 +27,11 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest -q
 
+# Speed figures, each measured side by side in one run (results: docs/benchmarks.md)
 bench: $(STAMP)
 	$(BIN)/python bench/run.py
+	$(BIN)/python bench/farm_bench.py
+	$(BIN)/python bench/queue_bench.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

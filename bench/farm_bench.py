@@ -1,0 +1,137 @@
+"""The farm against `rayfarm render` on the same scene, in one run: the farm's throughput as a
+share of local throughput (target >= 90 % at 64x64 tiles), and the images compared bit for bit.
+
+The farm is real: a private Redis, the API under uvicorn, N worker processes; the scene goes in
+through POST /api/v1/jobs and the image comes back through GET .../image. Workers are started
+before the clock starts (a farm's workers are running when a job arrives); each builds the
+scene's BVH on its first tile, as each `rayfarm render` process does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from seeds_scene import seeds_scene  # noqa: E402
+
+from tracer.imageio import read_image  # noqa: E402
+from worker.redis_server import RedisServer, free_port  # noqa: E402
+
+RAYFARM = [sys.executable, "-m", "service.cli"]
+
+
+def local_render(scene: Path, out: Path, workers: int, tile: int) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([*RAYFARM, "render", str(scene), "-o", str(out), "--workers", str(workers),
+                    "--tile-size", str(tile), "--quiet"], check=True)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> dict:
+    import uvicorn
+
+    with RedisServer(data / "redis") as srv:
+        env = {**os.environ, "REDIS_URL": srv.url, "RAYFARM_DATA": str(data / "images")}
+        os.environ.update({"REDIS_URL": srv.url, "RAYFARM_DATA": str(data / "images")})
+        from service.app import create_app
+        from service.settings import Settings
+
+        port = free_port()
+        server = uvicorn.Server(uvicorn.Config(create_app(Settings.from_env()), host="127.0.0.1",
+                                               port=port, log_level="warning",
+                                               timeout_graceful_shutdown=2))  # fmt: skip
+        api = threading.Thread(target=server.run, daemon=True)
+        api.start()
+        base = f"http://127.0.0.1:{port}/api/v1"
+        while True:
+            try:
+                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.05)
+        procs = [subprocess.Popen([*RAYFARM, "worker"], env=env, stderr=subprocess.DEVNULL)
+                 for _ in range(workers)]  # fmt: skip
+        try:
+            time.sleep(1.0)  # workers up and polling
+            t0 = time.perf_counter()
+            r = httpx.post(f"{base}/jobs", params={"tile_size": tile},
+                           content=scene.read_bytes(),
+                           headers={"content-type": "application/json"}, timeout=60)  # fmt: skip
+            r.raise_for_status()
+            job = r.json()["id"]
+            while (rec := httpx.get(f"{base}/jobs/{job}", timeout=10).json())["status"] not in (
+                "done",
+                "failed",
+                "cancelled",
+            ):
+                time.sleep(0.05)
+            wall = time.perf_counter() - t0
+            img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
+            out.write_bytes(img.content)
+            stats = srv.client().info("commandstats")
+            calls = sum(int(v["calls"]) for v in stats.values())
+            return {
+                "wall_s": wall,
+                "status": rec["status"],
+                "tiles": rec["tiles_total"],
+                "worker_seconds": rec["stats"]["worker_seconds"],
+                "redis_calls": calls,
+            }
+        finally:
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                p.wait(timeout=60)
+            server.should_exit = True
+            api.join(timeout=10)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--width", type=int, default=1280)
+    ap.add_argument("--height", type=int, default=1024)
+    ap.add_argument("--spp", type=int, default=10)
+    ap.add_argument("--tile", type=int, default=64)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--json", default=str(ROOT / "bench" / "results" / "farm.json"))
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        scene = tmp / "seeds.json"
+        scene.write_text(json.dumps(seeds_scene(args.width, args.height, args.spp)))
+        local_s = local_render(scene, tmp / "local.exr", args.workers, args.tile)
+        farm = farm_render(scene, tmp / "farm.exr", args.workers, args.tile, tmp / "farm")
+        a, _ = read_image(tmp / "local.exr")
+        b, _ = read_image(tmp / "farm.exr")
+        identical = bool(np.array_equal(a, b))
+    share = local_s / farm["wall_s"]
+    print(f"seeds workload {args.width}x{args.height} spp {args.spp}, {args.tile}x{args.tile} "
+          f"tiles ({farm['tiles']}), {args.workers} workers")  # fmt: skip
+    print(f"  rayfarm render (local)          {local_s:8.2f} s")
+    print(f"  through the farm (submit→done)  {farm['wall_s']:8.2f} s")
+    print(f"  farm throughput / local         {share:8.1%}   (target >= 90%)")
+    print(f"  Redis commands per tile         {farm['redis_calls'] / farm['tiles']:8.1f}")
+    print(f"  images bit-identical            {identical}")
+    res = {**vars(args), "local_s": local_s, **{f"farm_{k}": v for k, v in farm.items()},
+           "share": share, "identical": identical}  # fmt: skip
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(res, indent=2))
+    return 0 if identical else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
