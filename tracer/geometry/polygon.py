@@ -30,34 +30,28 @@ def is_convex(verts: np.ndarray, normal: np.ndarray) -> bool:
     return bool((turns >= -1e-12 * scale).all() or (turns <= 1e-12 * scale).all())
 
 
-def newell_normals(batch: np.ndarray) -> np.ndarray:
-    """newell_normal of k polygons of m vertices each, batch (k, m, 3) → (k, 3)."""
-    c = batch - batch.mean(axis=1, keepdims=True)
-    nxt = np.roll(c, -1, axis=1)
-    cr = np.stack(
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products along the last axis (np.cross is slow on many small arrays)."""
+    return np.stack(
         [
-            c[..., 1] * nxt[..., 2] - c[..., 2] * nxt[..., 1],
-            c[..., 2] * nxt[..., 0] - c[..., 0] * nxt[..., 2],
-            c[..., 0] * nxt[..., 1] - c[..., 1] * nxt[..., 0],
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
         ],
         axis=-1,
     )
-    return cr.sum(axis=1) / 2.0
+
+
+def newell_normals(batch: np.ndarray) -> np.ndarray:
+    """newell_normal of k polygons of m vertices each, batch (k, m, 3) → (k, 3)."""
+    c = batch - batch.mean(axis=1, keepdims=True)
+    return _cross(c, np.roll(c, -1, axis=1)).sum(axis=1) / 2.0
 
 
 def convex_mask(batch: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """is_convex of k polygons of m vertices, batch (k, m, 3), normals (k, 3) → (k,) bool."""
     e = np.roll(batch, -1, axis=1) - batch
-    f = np.roll(e, -1, axis=1)
-    cr = np.stack(
-        [
-            e[..., 1] * f[..., 2] - e[..., 2] * f[..., 1],
-            e[..., 2] * f[..., 0] - e[..., 0] * f[..., 2],
-            e[..., 0] * f[..., 1] - e[..., 1] * f[..., 0],
-        ],
-        axis=-1,
-    )
-    turns = (cr * normals[:, None, :]).sum(axis=2)
+    turns = (_cross(e, np.roll(e, -1, axis=1)) * normals[:, None, :]).sum(axis=2)
     tol = 1e-12 * np.abs(turns).max(axis=1, keepdims=True)
     return (turns >= -tol).all(axis=1) | (turns <= tol).all(axis=1)
 
