@@ -91,7 +91,7 @@ class Geometry:
         self.counters.hull_tests += len(g)
         s, c = self.n_spheres, self.n_cones
         if s == self.n_analytic:  # spheres only: no masks
-            return sphere.intersect(self.sph_center[g], self.sph_radius[g], o, d)
+            return sphere.intersect(take(self.sph_center, g), self.sph_radius.take(g), o, d)
         t = np.full(len(g), np.inf)
         m = g < s
         if s and m.any():
