@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint browser bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -24,7 +24,17 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+# Debian's Chromium for the dashboard's browser tests (tests/test_dashboard.py drives it with
+# playwright-python from the dev extra; never `playwright install`). Installs it when root (CI).
+browser:
+	@if [ "$$(id -u)" = 0 ]; then \
+		command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium); \
+	elif ! command -v chromium >/dev/null; then \
+		echo "note: no chromium, so the dashboard's browser tests will be skipped;" \
+		     "install it with: sudo apt-get install -y chromium (or run make test as root)"; \
+	fi
+
+test: lint browser
 	$(BIN)/python -m pytest -q
 
 # Speed figures, each measured side by side in one run (results: docs/benchmarks.md)
@@ -32,6 +42,11 @@ bench: $(STAMP)
 	$(BIN)/python bench/run.py
 	$(BIN)/python bench/farm_bench.py
 	$(BIN)/python bench/queue_bench.py
+
+# SPD's seven classic scenes, rayfarm and POV-Ray side by side (bench/spd.py; docs/benchmarks.md).
+.PHONY: bench-spd
+bench-spd: $(STAMP)
+	$(BIN)/python bench/spd.py
 
 clean:
 	rm -rf $(OUT) .pytest_cache

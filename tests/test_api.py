@@ -612,7 +612,11 @@ def test_docs_dashboard_and_openapi(api):
         assert path in paths
     page = api.get("/")
     assert page.status_code == 200 and "text/html" in page.headers["content-type"]
-    assert "EventSource(`${API}/events`)" in page.text
+    assert '<script type="module" src="/dashboard/app.js">' in page.text
+    js = api.get("/dashboard/app.js")
+    assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
+    sse = api.get("/dashboard/api.js")
+    assert sse.status_code == 200 and "new EventSource(API + this.path)" in sse.text
 
 
 def test_healthz_is_503_without_redis(tmp_path):

@@ -1,0 +1,157 @@
+// The dashboard: wires the job list, the job view, workers, the chart and the submit form to the
+// API. Live over SSE (/api/v1/events for the farm, the open job's own stream); the only polls are
+// /workers every 2 s and the job list on status events (and every 2 s while jobs are live).
+
+import { Stream, api, serverNow } from "./api.js";
+import { ThroughputChart } from "./chart.js";
+import { JobList } from "./jobs.js";
+import { JobView } from "./jobview.js";
+import { SubmitForm } from "./submit.js";
+import { $, count, isLive, rate, setText } from "./util.js";
+import { WorkerTable } from "./workers.js";
+
+const POLL_MS = 2000;
+
+const streams = { farm: "connecting", job: "live" };
+function streamState(which, state) {
+  streams[which] = state;
+  const worst = Object.values(streams).includes("reconnecting") ? "reconnecting" : streams.farm;
+  const conn = $("#conn");
+  conn.dataset.state = worst;
+  setText(conn, { live: "live", reconnecting: "reconnecting…" }[worst] || "connecting…");
+  conn.title = worst === "live" ? "Receiving events from the farm"
+    : "The connection to the API dropped; reconnecting by itself";
+}
+
+const pick = (id) => { location.hash = `#job/${id}`; };
+const list = new JobList($("#jobs"), pick);
+const view = new JobView($("#job-view"), {
+  onStreamState: (state) => streamState("job", state),
+  onChange: (job) => { list.update(job); summary(); },
+});
+const workers = new WorkerTable($("#workers"), $("#workers-count"), pick);
+const chart = new ThroughputChart($("#chart"));
+new SubmitForm($("#submit-form"), { onSubmitted: (job) => { refreshJobs(); pick(job.id); } });
+
+function route() {
+  const m = location.hash.match(/^#job\/([\w-]+)$/);
+  $("#job-empty").hidden = !!m;
+  if (m) {
+    view.open(m[1]);
+  } else {
+    view.clear();
+    view.root.hidden = true;
+    streamState("job", "live");
+  }
+  list.select(m ? m[1] : null);
+}
+window.addEventListener("hashchange", route);
+$("#jv-close").addEventListener("click", () => { location.hash = ""; });
+
+// -- the job list, and the farm's throughput from its counters ---------------------------------
+const seen = new Map(); // job id → {tiles, rays} at the last listing
+const totals = { tiles: 0, rays: 0 }; // committed since this page opened
+let listed = false, refreshing = null, refreshAgain = false;
+
+async function refreshJobs() {
+  if (refreshing) { refreshAgain = true; return; }
+  refreshing = (async () => {
+    try {
+      const jobs = await api("/jobs?limit=100");
+      countThroughput(jobs);
+      list.set(jobs);
+      workers.setJobNames(jobs);
+      if (!listed && !location.hash) autoOpen(jobs);
+      listed = true;
+      summary();
+    } catch (e) { /* the stream's state says why; the next event or tick tries again */ }
+  })();
+  await refreshing;
+  refreshing = null;
+  if (refreshAgain) { refreshAgain = false; refreshJobs(); }
+}
+
+function countThroughput(jobs) {
+  const ids = new Set();
+  for (const j of jobs) {
+    ids.add(j.id);
+    const prev = seen.get(j.id) || (listed ? { tiles: 0, rays: 0 } : null);
+    if (prev) {
+      totals.tiles += Math.max(0, j.tiles_done - prev.tiles);
+      totals.rays += Math.max(0, j.stats.rays - prev.rays);
+    }
+    seen.set(j.id, { tiles: j.tiles_done, rays: j.stats.rays });
+  }
+  for (const id of seen.keys()) if (!ids.has(id)) seen.delete(id);
+  chart.add(serverNow(), totals.tiles, totals.rays);
+}
+
+/** On first load without a job in the address: show what the farm is busy with. */
+function autoOpen(jobs) {
+  const job = jobs.find((j) => j.status === "rendering") || jobs.find((j) => isLive(j.status));
+  if (job) { history.replaceState(null, "", `#job/${job.id}`); route(); }
+}
+
+let statusTimer = 0;
+function onFarmStatus() { // coalesce bursts of status events into one listing
+  clearTimeout(statusTimer);
+  statusTimer = setTimeout(refreshJobs, 150);
+}
+
+// -- workers ------------------------------------------------------------------------------------
+async function pollWorkers() {
+  try {
+    const ws = await api("/workers");
+    workers.set(ws);
+    view.setWorkers(ws);
+    $("#workers-card").classList.remove("stale");
+  } catch (e) {
+    $("#workers-card").classList.add("stale");
+  }
+  summary();
+}
+
+function summary() {
+  const alive = workers.workers.filter((w) => w.alive).length;
+  const c = list.counts(), now = chart.current();
+  setText($("#sum-workers"), alive);
+  setText($("#sum-rendering"), c.rendering);
+  setText($("#sum-queued"), c.queued);
+  setText($("#sum-tps"), rate(now.tiles));
+  setText($("#sum-rps"), count(now.rays, 3));
+}
+
+// -- live ---------------------------------------------------------------------------------------
+new Stream("/events", { status: onFarmStatus }, (state) => {
+  streamState("farm", state);
+  if (state !== "live") return;
+  refreshJobs(); // catch up on what we missed
+  pollWorkers();
+  if (view.pendingId && !view.job) { // the job could not be loaded while the API was away
+    const id = view.pendingId;
+    view.clear();
+    view.open(id);
+  }
+});
+
+setInterval(() => {
+  if (document.hidden) return;
+  pollWorkers();
+  if (list.anyLive()) refreshJobs();
+  else chart.add(serverNow(), totals.tiles, totals.rays);
+}, POLL_MS);
+
+setInterval(() => { // clocks: ages, durations, ETAs
+  if (document.hidden) return;
+  list.draw();
+  workers.draw();
+  view.tick();
+}, 1000);
+
+document.addEventListener("visibilitychange", () => {
+  if (!document.hidden) { refreshJobs(); pollWorkers(); }
+});
+
+route();
+refreshJobs();
+pollWorkers();
