@@ -62,7 +62,9 @@ def cmd_worker(args) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     cfg = WorkerConfig(lease_ms=args.lease_ms, heartbeat_s=args.heartbeat_s,
                        max_deliveries=args.max_deliveries, name=args.name)  # fmt: skip
-    worker = Worker(Queue.from_url(redis_url()), cfg)
+    # no command a worker sends blocks server-side, so a lease's worth of silence means a cut link
+    timeout = max(5.0, 2 * args.lease_ms / 1000)
+    worker = Worker(Queue.from_url(redis_url(), socket_timeout=timeout), cfg)
     worker.install_signal_handlers()
     worker.run()
     return 0

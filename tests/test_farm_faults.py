@@ -275,13 +275,18 @@ def test_cancel_mid_job(redis_server, queue, tmp_path):
             return describe(queue, a, b, workers=farm)
 
         def in_flight():
-            if len(committed(queue, a)) < 4:
+            """(worker, tile, entry, fields) of a tile held right now; None to look again (the
+            worker may commit between the two reads)."""
+            if len(committed(queue, a)) < 4 or (held := holding(queue, farm, a)) is None:
                 return None
-            return holding(queue, farm, a)
+            proc, tile = held
+            mine = [p["message_id"] for p in pending(queue, a) if p["consumer"] == proc.consumer]
+            found = queue.r.xrange(k_tiles(a), mine[0], mine[0]) if mine else []
+            return (proc, tile, mine[0], found[0][1]) if found else None
 
-        proc, tile = wait_for(in_flight, JOB_TIMEOUT, "job a half way, a tile in flight", diag)
-        entry = next(p["message_id"] for p in pending(queue, a) if p["consumer"] == proc.consumer)
-        fields = queue.r.xrange(k_tiles(a), entry, entry)[0][1]
+        proc, tile, entry, fields = wait_for(
+            in_flight, JOB_TIMEOUT, "job a half way, a tile in flight", diag
+        )
         assert queue.cancel(a) == "cancelled"
         done_at_cancel = committed(queue, a)
         pixels_at_cancel = queue.tile_pixels(a)

@@ -317,8 +317,13 @@ class Queue:
         self._deadletter = client.register_script(_DEADLETTER)
 
     @classmethod
-    def from_url(cls, url: str) -> Queue:
-        return cls(redis.Redis.from_url(url, health_check_interval=30))
+    def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
+        """A Queue on its own connection pool. Workers pass a socket timeout: with its link
+        cut, a worker must notice (and retry) instead of blocking until TCP gives up."""
+        return cls(redis.Redis.from_url(
+            url, health_check_interval=30, socket_timeout=socket_timeout,
+            socket_connect_timeout=5, socket_keepalive=True,
+        ))  # fmt: skip
 
     # -- jobs -----------------------------------------------------------------------------------
     def put_scene(self, scene_hash: str, doc_json: str, assets: dict[str, bytes]) -> None:

@@ -1,0 +1,24 @@
+# Only the farm's own pods reach Redis (the API and the workers; the password is the second
+# lock). Takes effect where the cluster's network plugin enforces NetworkPolicy.
+apiVersion: networking.k8s.io/v1
+kind: NetworkPolicy
+metadata:
+  name: rayfarm-redis
+  labels:
+    app.kubernetes.io/name: rayfarm-redis
+    app.kubernetes.io/part-of: rayfarm
+spec:
+  podSelector:
+    matchLabels:
+      app.kubernetes.io/name: rayfarm-redis
+  policyTypes: ["Ingress"]
+  ingress:
+    - from:
+        - podSelector:
+            matchExpressions:
+              - key: app.kubernetes.io/name
+                operator: In
+                values: ["rayfarm-api", "rayfarm-worker"]
+      ports:
+        - protocol: TCP
+          port: 6379
