@@ -50,6 +50,11 @@ class EmbreeMesh:
         self._mesh = TriangleMesh(self.scene, self.vertices, self.faces)
         self.n_faces = len(faces)
 
+    def commit(self) -> None:
+        """Build the BVH (embreex commits on the first query): trace one ray."""
+        one = np.zeros((1, 3), np.float32)
+        self.scene.run(one, one + np.float32([0, 0, 1]), dists=np.ones(1, np.float32))
+
     def intersect(self, o: np.ndarray, d: np.ndarray, tfar: np.ndarray, c: Counters):
         """Nearest face within (0, tfar): (t float32, face id int32 or −1, u, v)."""
         o32 = o.astype(np.float32)

@@ -62,6 +62,11 @@ class Geometry:
     counters: Counters = field(default_factory=Counters)
     record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
+    def commit(self) -> None:
+        """Build Embree's BVH now (it is built lazily on the first query)."""
+        if self.embree is not None:
+            self.embree.commit()
+
     @property
     def n_exact(self) -> int:
         return len(self.tri_v0)

@@ -38,15 +38,25 @@ def _work(rect: Rect):
 
 
 def render_tiles(scene, tile_size: int = 64, workers: int | None = None) -> Iterator[tuple]:
-    """Yield (rect, pixels, stats) for every tile, in completion order."""
+    """Yield (rect, pixels, stats) for every tile, in completion order.
+
+    Where the OS can fork, the World (and its Embree BVH, committed by one query first) is built
+    once here and the worker processes inherit it: no per-process import or build. Traversal
+    (rtcIntersect1 / rtcOccluded1) needs none of Embree's build threads, so it is fork-safe once
+    the BVH exists. Elsewhere each process of a spawn pool builds its own."""
     tiles = tile_grid(scene.image.width, scene.image.height, tile_size)
     workers = workers or os.cpu_count() or 1
     if workers == 1:
         _init(scene)
         yield from map(_work, tiles)
         return
-    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
-    with ctx.Pool(workers, initializer=_init, initargs=(scene,)) as pool:
+    if "fork" in mp.get_all_start_methods():
+        _init(scene)
+        _WORLD.geometry.commit()
+        with mp.get_context("fork").Pool(workers) as pool:
+            yield from pool.imap_unordered(_work, tiles, chunksize=1)
+        return
+    with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(scene,)) as pool:
         yield from pool.imap_unordered(_work, tiles, chunksize=1)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import trimesh
 
 INFLATE = 1e-4  # relative growth of every hull, far above float32's 6e-8 rounding
-SPHERE_SUBDIVISIONS = 1  # icosphere level of sphere hulls: 0 → 20 faces, 1 → 80, 2 → 320
+SPHERE_SUBDIVISIONS = 0  # icosphere level of sphere hulls: 0 → 20 faces, 1 → 80, 2 → 320
 CONE_SIDES = 12  # prism sides of cone hulls
 
 
