@@ -40,6 +40,10 @@ def add_commands(sub) -> None:
                    default=float(os.environ.get("RAYFARM_HEARTBEAT_S", 2.0)))  # fmt: skip
     w.add_argument("--max-deliveries", type=int, default=5)
 
+    b = sub.add_parser("bench", help="benchmarks from the source tree (bench/)")
+    b.add_argument("which", choices=["accuracy"], help="accuracy: error against time, charted")
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="its own options (--help for them)")
+
     s = sub.add_parser("submit", help="upload a scene to a farm")
     s.add_argument("scene", help="scene document (.json/.yaml), .nff, or .zip")
     s.add_argument("--server", default=os.environ.get("RAYFARM_SERVER", DEFAULT_SERVER))
@@ -281,7 +285,24 @@ def cmd_submit(args) -> int:
                   priority=args.priority, name=args.name)  # fmt: skip
 
 
-COMMANDS = {"up": cmd_up, "serve": cmd_serve, "worker": cmd_worker, "submit": cmd_submit}
+def cmd_bench(args) -> int:
+    """Run bench/<which>.py's main from the source tree (bench/ is not installed)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "bench" / f"{args.which}.py"
+    if not path.exists():
+        print(f"rayfarm: {path} not found (benchmarks run from a source checkout)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    sys.path.insert(0, str(path.parent))
+    spec = importlib.util.spec_from_file_location(f"bench_{args.which}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return int(module.main(args.rest) or 0)
+
+
+COMMANDS = {"up": cmd_up, "serve": cmd_serve, "worker": cmd_worker, "submit": cmd_submit,
+            "bench": cmd_bench}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

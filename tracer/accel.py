@@ -167,30 +167,43 @@ def neighbour_table(
     return np.cumsum(start), j.astype(np.int64)
 
 
-def touches_triangles(
+def ball_triangle_pairs(
     centre: np.ndarray, radius: np.ndarray, tlo: np.ndarray, thi: np.ndarray,
-    budget: int = 20_000_000,
-) -> np.ndarray:  # fmt: skip
-    """(k,) bool: ball k meets some triangle's bounding box. Sort and sweep on x; a ball whose
-    candidate list would blow the budget is answered True (the safe answer: "not isolated")."""
+    chunk: int = 4_000_000,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Every (ball, triangle) whose ball meets the triangle's bounding box [tlo, thi]. Sort and
+    sweep on x, in chunks of candidate pairs so memory stays bounded."""
     k = len(centre)
-    out = np.zeros(k, bool)
     if len(tlo) == 0 or k == 0:
-        return out
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     lo, hi = centre - radius[:, None], centre + radius[:, None]
     order = np.argsort(tlo[:, 0], kind="stable")
     txs = tlo[order, 0]
     wmax = float((thi[:, 0] - tlo[:, 0]).max())
     a = np.searchsorted(txs, lo[:, 0] - wmax, side="left")
-    b = np.searchsorted(txs, hi[:, 0], side="right")
-    cnt = b - a
-    over = np.cumsum(cnt) > budget
-    out[over] = True
-    live = np.flatnonzero(~over & (cnt > 0))
-    c = cnt[live]
-    ball = np.repeat(live, c)
-    tri = order[np.repeat(a[live] - np.cumsum(c) + c, c) + np.arange(ball.size)]
-    gap = np.maximum(np.maximum(tlo[tri] - centre[ball], centre[ball] - thi[tri]), 0.0)
-    near = (gap * gap).sum(axis=1) <= (radius[ball] * (1 + 1e-9)) ** 2
-    out[np.unique(ball[near])] = True
-    return out
+    cnt = np.searchsorted(txs, hi[:, 0], side="right") - a
+    balls, tris = [], []
+    live = np.flatnonzero(cnt > 0)
+    bounds = np.searchsorted(np.cumsum(cnt[live]), np.arange(chunk, cnt.sum() + chunk, chunk))
+    start = 0
+    for stop in np.unique(np.r_[bounds + 1, len(live)]):
+        part = live[start:stop]
+        start = stop
+        if part.size == 0:
+            continue
+        c = cnt[part]
+        ball = np.repeat(part, c)
+        tri = order[np.repeat(a[part] - np.cumsum(c) + c, c) + np.arange(ball.size)]
+        gap = np.maximum(np.maximum(tlo[tri] - centre[ball], centre[ball] - thi[tri]), 0.0)
+        near = (gap * gap).sum(axis=1) <= (radius[ball] * (1 + 1e-9)) ** 2
+        balls.append(ball[near])
+        tris.append(tri[near])
+    return np.concatenate(balls), np.concatenate(tris)
+
+
+def csr(rows: np.ndarray, cols: np.ndarray, n_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """(start (n_rows + 1,), cols sorted by row) for the pairs (rows, cols)."""
+    order = np.lexsort((cols, rows))
+    start = np.zeros(n_rows + 1, dtype=np.int64)
+    np.add.at(start, rows + 1, 1)
+    return np.cumsum(start), cols[order].astype(np.int64)

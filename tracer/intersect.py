@@ -132,6 +132,9 @@ class Geometry:
     def _upfront(self, o: np.ndarray, origin: np.ndarray, outward: np.ndarray | None):
         """(rows, prims) to test before the walk: every hull that may hold the ray's origin.
 
+        origin ids: analytic primitives [0, A), exact triangles A + f, planes A + T + j; each
+        has a list of the hulls that may hold a point of its surface.
+
         A ray leaving its primitive to the outside (outward) cannot meet it again: every analytic
         primitive is convex seen from outside (sphere, the solid of a frustum) or flat."""
         rows = np.flatnonzero(origin >= 0)
@@ -160,7 +163,7 @@ class Geometry:
         if outward is None or not self.isolated.any():
             return t_lo
         g = origin[rows]
-        sel = np.flatnonzero(outward[rows] & (g >= 0))
+        sel = np.flatnonzero(outward[rows] & (g >= 0) & (g < self.n_analytic))
         sel = sel[self.isolated[g[sel]]]
         if sel.size:
             r, gs = rows[sel], g[sel]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .adaptive import render_tile_adaptive
 from .sampling import pixel_offsets
 from .tiles import Rect, as_rect
 from .whitted import new_stats, trace
@@ -14,11 +15,19 @@ BATCH_SAMPLES = 16384  # samples traced together; bounds memory, never changes t
 def render_tile(world, rect: Rect | tuple[int, int, int, int], stats: dict | None = None):
     """Linear RGB float32 (h, w, 3) of the pixels in rect = (x0, y0, x1, y1), half-open.
 
-    `stats`, when given, gets ray counts added (eye, shadow, reflected, refracted)."""
+    `stats`, when given, gets ray counts added (eye, shadow, reflected, refracted). With
+    ``image.adaptive`` the pixels are sampled adaptively (tracer/adaptive.py), else each pixel is
+    the plain mean of its ``spp`` stratified samples (tracer/sampling.py)."""
     rect = as_rect(rect)
     if not (0 <= rect.x0 < rect.x1 <= world.width and 0 <= rect.y0 < rect.y1 <= world.height):
         raise ValueError(f"{rect} is not inside the {world.width}x{world.height} image")
     stats = new_stats() if stats is None else stats
+    adaptive = getattr(getattr(world, "scene", None), "image", None)
+    adaptive = getattr(adaptive, "adaptive", None)
+    if adaptive is not None:  # image.adaptive: tracer/adaptive.py
+        return render_tile_adaptive(
+            world, rect, stats, adaptive.min_spp, adaptive.max_spp, adaptive.threshold
+        )
     rows, cols = np.divmod(np.arange(rect.size), rect.width)
     rows += rect.y0
     cols += rect.x0

@@ -57,3 +57,78 @@ def pixel_offsets(seed: int, spp: int, rows: np.ndarray, cols: np.ndarray):
     sx = ((s % m)[None, :] + jx) / m
     sy = ((s // m)[None, :] + jy) / n
     return sx, sy
+
+
+# -- progressive samples for adaptive sampling -----------------------------------------------------
+_OWEN = (np.uint32(0x3D20ADEA), np.uint32(0x05526C56), np.uint32(0x53A22864))
+_SOBOL_SALT = np.uint32(0x5B0B01D5)  # keeps the scramble seeds apart from uniform()'s hashes
+_SWAPS = [(np.uint32(s), np.uint32(m)) for s, m in
+          ((1, 0x55555555), (2, 0x33333333), (4, 0x0F0F0F0F), (8, 0x00FF00FF))]  # fmt: skip
+
+
+def _sobol_matrix() -> np.ndarray:
+    """Direction numbers of Sobol's second dimension, v_0 = 2^31, v_j = v_{j-1} ^ (v_{j-1} >> 1),
+    (32,) uint32 (the first dimension is the van der Corput sequence, the bit-reversed index)."""
+    v = [1 << 31]
+    for _ in range(31):
+        v.append(v[-1] ^ (v[-1] >> 1))
+    return np.array(v, dtype=np.uint32)
+
+
+_SOBOL_V = _sobol_matrix()
+
+
+def reverse_bits(x: np.ndarray) -> np.ndarray:
+    """Bit-reversal of uint32 values (bit 0 ↔ bit 31), elementwise."""
+    x = x.astype(np.uint32, copy=True)
+    for shift, mask in _SWAPS:
+        x = ((x >> shift) & mask) | ((x & mask) << shift)
+    return (x >> np.uint32(16)) | (x << np.uint32(16))
+
+
+def owen_scramble(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    """Hash-based Owen scrambling of 32-bit fixed-point values (Burley 2020; pbrt-v4's
+    FastOwenScrambler): each bit is flipped by a hash of the bits above it, so a (0, m, 2)-net
+    stays one."""
+    v = reverse_bits(x)
+    v ^= v * _OWEN[0]
+    v += seed.astype(np.uint32)
+    v *= (seed.astype(np.uint32) >> np.uint32(16)) | np.uint32(1)
+    v ^= v * _OWEN[1]
+    v ^= v * _OWEN[2]
+    return reverse_bits(v)
+
+
+def sobol_2d(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first two Sobol' dimensions of sample indices (uint32 fixed point, 32 fractional bits):
+    every aligned run of 2^k points (the first 2^k in particular) is a (0, k, 2)-net."""
+    i = index.astype(np.uint32)
+    y = np.zeros(i.shape, dtype=np.uint32)
+    top = int(i.max(initial=0)).bit_length()
+    for j in range(top):
+        y ^= ((i >> np.uint32(j)) & np.uint32(1)) * _SOBOL_V[j]
+    return reverse_bits(i), y
+
+
+def progressive_offsets(
+    seed: int, rows: np.ndarray, cols: np.ndarray, first: int, count: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (sx, sy) in [0, 1)², shape (npix, count) each, of samples first .. first+count−1
+    of pixels (rows, cols): Owen-scrambled 2-D Sobol' points, scrambled per pixel and axis by a
+    hash of (seed, row, column, axis). Each sample depends only on (seed, row, column, index), and
+    any 2^k first samples of a pixel are stratified in every 2^a × 2^b grid with a + b = k, so a
+    pixel can be refined by appending samples (adaptive sampling, tracer/adaptive.py)."""
+    n = rows.size
+    idx = np.tile(np.arange(first, first + count, dtype=np.int64), n).astype(np.uint32)
+    r = np.repeat(rows.astype(np.int64), count).astype(np.uint32)
+    c = np.repeat(cols.astype(np.int64), count).astype(np.uint32)
+    x, y = sobol_2d(idx)
+    out = []
+    for axis, v in enumerate((x, y)):
+        h = hash32(np.full(r.shape, seed & 0xFFFFFFFF, dtype=np.uint32) ^ _SOBOL_SALT)
+        h = hash32(h ^ np.uint32(axis))
+        h = hash32(h ^ r)
+        h = hash32(h ^ c)
+        s = owen_scramble(v, h)
+        out.append(((s >> np.uint32(8)).astype(np.float64) * (1.0 / (1 << 24))).reshape(n, count))
+    return out[0], out[1]

@@ -29,6 +29,7 @@ from pydantic import (
     PrivateAttr,
     Strict,
     ValidationError,
+    model_serializer,
     model_validator,
 )
 from pydantic_core import PydanticCustomError
@@ -221,8 +222,32 @@ class Camera(BaseModel):
         return self
 
 
+class Adaptive(BaseModel):
+    """Adaptive sampling (``image.adaptive``, see tracer/adaptive.py): ``min_spp`` samples in every
+    pixel, then rounds that double a pixel's count, up to ``max_spp``, while its estimated error
+    (the spread of its samples over their count, linear RGB; after the first pass the contrast
+    with its eight neighbours too) exceeds ``threshold``. 0 samples every pixel to max_spp."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    min_spp: Annotated[Int, Field(ge=2)] = 4  # two samples at least: the variance needs them
+    max_spp: Annotated[Int, Field(ge=2)] = 64
+    threshold: NonNegFloat = 0.01
+
+    @model_validator(mode="after")
+    def _check(self) -> "Adaptive":
+        if self.max_spp < self.min_spp:
+            msg = f"must be >= min_spp ({self.min_spp}), got {self.max_spp}"
+            raise _semantic([("max_spp", msg)])
+        return self
+
+
 class Image(BaseModel):
-    """Output size and sampling."""
+    """Output size and sampling.
+
+    ``adaptive`` (default none: ``spp`` samples in every pixel) and ``min_weight`` (default 0:
+    every secondary ray the materials ask for) are extensions of scene-v1; at their defaults they
+    are left out of the dump, so canonical_json and scene_hash of a v1 document do not change."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
@@ -231,6 +256,26 @@ class Image(BaseModel):
     spp: Annotated[Int, Field(ge=1)] = 1
     max_depth: Annotated[Int, Field(ge=0)] = 5
     seed: Annotated[Int, Field(ge=0)] = 0
+    adaptive: Adaptive | None = None
+    # a secondary ray is spawned only if its weight (product of kr/kt along its path) >= this
+    min_weight: NonNegFloat = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "Image":
+        if self.adaptive is not None and self.spp != 1:
+            msg = (f"must be left at 1 with adaptive sampling (got {self.spp}): "
+                   "adaptive.min_spp and adaptive.max_spp set the counts")  # fmt: skip
+            raise _semantic([("spp", msg)])
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        if self.adaptive is None:
+            data.pop("adaptive", None)
+        if self.min_weight == 0.0:
+            data.pop("min_weight", None)
+        return data
 
 
 class Light(BaseModel):

@@ -62,11 +62,14 @@ def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
             continue
         lv = take(lvec, rows)
         origin, outward = spawn(take(s.p, rows), take(s.ng, rows), lv, SPAWN_EPS)
+        # the shadow segment runs from the offset origin to the light itself
         reach = world.light_pos[j] - origin
+        reach_d = np.sqrt(dot(reach, reach))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            aim = reach / reach_d[:, None]
         blocked = world.geometry.occluded(
-            origin, lv, np.sqrt(dot(reach, reach)) * (1.0 - SHADOW_BIAS), s.prim.take(rows),
-            outward,
-        )  # fmt: skip
+            origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows), outward
+        )
         stats["shadow"] += rows.size
         vis = ~blocked
         rows, lv = keep(vis, rows, lv)

@@ -4,6 +4,12 @@ color = local + kr·raytrace(reflected) + kt·raytrace(refracted) is unrolled: e
 rays carries the product of the k's that led to it (`weight`) and the sample it belongs to; each
 generation adds weight × (local or background) to its sample. Children are appended reflected-first,
 so the order of additions per sample depends only on its own ray tree, never on the batch.
+
+Adaptive depth (``image.min_weight`` = w_min > 0): a child whose weight would fall below w_min is
+not spawned, not traced and not counted: its term kr·raytrace(...) or kt·raytrace(...) is dropped.
+Each dropped subtree is worth at most weight × (largest radiance it could return), so the bias is
+bounded by w_min times that radiance per dropped ray. At w_min = 0 (the default) nothing is tested
+and the trace is exactly the unbounded-by-weight one.
 """
 
 from __future__ import annotations
@@ -26,9 +32,19 @@ def _accumulate(out: np.ndarray, sample: np.ndarray, rgb: np.ndarray) -> None:
         out[:, c] += np.bincount(sample, weights=rgb[:, c], minlength=n)
 
 
-def trace(world, o: np.ndarray, d: np.ndarray, stats: dict) -> np.ndarray:
-    """Radiance (n, 3) float64 of unit rays o + t·d (normalised space)."""
+def trace(
+    world, o: np.ndarray, d: np.ndarray, stats: dict, min_weight: float | None = None
+) -> np.ndarray:
+    """Radiance (n, 3) float64 of unit rays o (n, 3) + t·d (n, 3) (normalised space).
+
+    `stats` gets the rays traced added (eye = n; shadow, reflected, refracted: see shading.local
+    and below; a kt ray that total internal reflection turns back counts as refracted).
+    `min_weight` overrides the scene's ``image.min_weight`` (adaptive depth, module docstring)."""
     from .world import SPAWN_EPS
+
+    if min_weight is None:
+        image = getattr(getattr(world, "scene", None), "image", None)
+        min_weight = float(getattr(image, "min_weight", 0.0))
 
     n = len(o)
     out = np.zeros((n, 3))
@@ -62,6 +78,9 @@ def trace(world, o: np.ndarray, d: np.ndarray, stats: dict) -> np.ndarray:
         w = weight[rows]
         refl = np.flatnonzero(kr > 0.0)
         refr = np.flatnonzero(kt > 0.0)
+        if min_weight > 0.0:  # adaptive depth: no child lighter than min_weight
+            refl = refl[w[refl] * kr[refl] >= min_weight]
+            refr = refr[w[refr] * kt[refr] >= min_weight]
         rd = shading.reflect(dh[refl], nf[refl])
         entering = dot(s.ng[refr], dh[refr]) < 0.0
         ior = mats.ior[s.mat[refr]]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .accel import EmbreeMesh, neighbour_table, overlap_pairs, touches_triangles
+from .accel import EmbreeMesh, ball_triangle_pairs, csr, neighbour_table, overlap_pairs
 from .camera import Camera
 from .geometry import cone as cone_geo
 from .geometry import proxies
@@ -183,7 +183,12 @@ class World:
         # processed in batches of equal vertex count (gears has 9,345 polygons)
         concave, concave_mat = [], []
         by_size: dict[int, list[int]] = {}
-        for i, (v, _) in enumerate(polys):
+        for i, (v, m) in enumerate(polys):
+            # a repeated vertex (zero-length edge) would hide the turn it sits on from the
+            # convexity test; the polygon is the same without it
+            distinct = (v != np.roll(v, 1, axis=0)).any(axis=1)
+            if not distinct.all():
+                polys[i] = (v := v[distinct], m)
             by_size.setdefault(len(v), []).append(i)
         for m_count, ids in by_size.items():
             batch = loc(np.stack([polys[i][0] for i in ids]))
@@ -288,11 +293,25 @@ class World:
         meet = np.linalg.norm(ball_c[i] - ball_c[j], axis=1) <= (ball_r[i] + ball_r[j]) * (1 + 1e-9)
         alone = np.ones(len(lo), bool)
         alone[i[meet]] = False
-        geo.isolated = (
-            alone
-            & volumetric
-            & ~touches_triangles(ball_c, ball_r, corners.min(axis=1), corners.max(axis=1))
-        )
+        tb, tt = ball_triangle_pairs(ball_c, ball_r, corners.min(axis=1), corners.max(axis=1))
+        touched = np.zeros(len(lo), bool)
+        touched[tb] = True
+        geo.isolated = alone & volumetric & ~touched
+        # rays leaving a triangle or a plane may start inside a hull too: the hulls whose ball
+        # meets that triangle's box, or that plane, are their up-front tests (ids after the
+        # analytic ones: triangles A + f, planes A + T + j)
+        n_a, n_t = len(lo), len(corners)
+        pr, pc = [], []
+        for j in range(len(geo.plane_point)):
+            h = np.abs((ball_c - geo.plane_point[j]) @ geo.plane_normal[j]) <= ball_r * (1 + 1e-9)
+            hit = np.flatnonzero(h & volumetric)
+            pr.append(np.full(hit.size, n_a + n_t + j))
+            pc.append(hit)
+        vt = volumetric[tb]
+        rows = np.concatenate([np.repeat(np.arange(n_a), np.diff(geo.nbr_start)),
+                               n_a + tt[vt], *pr]).astype(np.int64)  # fmt: skip
+        cols = np.concatenate([geo.nbr, tb[vt], *pc]).astype(np.int64)
+        geo.nbr_start, geo.nbr = csr(rows, cols, n_a + n_t + len(geo.plane_point))
         eye = self.camera.eye
         geo.eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
         geo.hull_owner = owner
@@ -310,13 +329,18 @@ class World:
         ng = np.empty((k, 3))
         mat = np.empty(k, np.int64)
         prim = np.full(k, -1, np.int64)
+        n_a = geo.n_analytic
         m = kind == PLANE
         ng[m] = geo.plane_normal[idx[m]]
         mat[m] = self.plane_mat[idx[m]]
+        if n_a:  # planes and triangles have up-front lists too (hulls they may start in)
+            prim[m] = n_a + geo.n_exact + idx[m]
         m = kind == TRIANGLE
         f = idx[m]
         ng[m] = self.tri_ng[f]
         mat[m] = self.tri_mat[f]
+        if n_a:
+            prim[m] = n_a + f
         m = kind == SPHERE
         i = idx[m]
         ng[m] = sphere_geo.normal(geo.sph_center[i], geo.sph_radius[i], p[m])
