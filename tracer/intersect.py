@@ -59,6 +59,7 @@ class Geometry:
     eye_prims: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     ball_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding balls
     ball_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    light_hulls: list = field(default_factory=list)  # per light: hulls whose ball holds it
     counters: Counters = field(default_factory=Counters)
     record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
@@ -132,8 +133,8 @@ class Geometry:
     def _upfront(self, o: np.ndarray, origin: np.ndarray, outward: np.ndarray | None):
         """(rows, prims) to test before the walk: every hull that may hold the ray's origin.
 
-        origin ids: analytic primitives [0, A), exact triangles A + f, planes A + T + j; each
-        has a list of the hulls that may hold a point of its surface.
+        origin ids: analytic primitives [0, A), exact triangles A + f; each has a list of the
+        hulls that may hold a point of its surface (planes have none: −1).
 
         A ray leaving its primitive to the outside (outward) cannot meet it again: every analytic
         primitive is convex seen from outside (sphere, the solid of a frustum) or flat."""
@@ -254,9 +255,10 @@ class Geometry:
         dist: np.ndarray,
         origin: np.ndarray,
         outward: np.ndarray | None = None,
+        light: int | None = None,
     ) -> np.ndarray:
         """True where anything lies on o + t·d for 0 < t < dist (shadow rays); origin and
-        outward as for closest."""
+        outward as for closest; light: the light the segments end at (its hulls are tested)."""
         n = len(o)
         if self.record is not None:
             self.record.append(("occluded", o.astype(np.float32), d.astype(np.float32),
@@ -266,6 +268,10 @@ class Geometry:
             blocked |= plane.intersect(self.plane_point[j], self.plane_normal[j], o, d) < dist
         if self.n_analytic:
             r, p = self._upfront(o, origin, outward)
+            if light is not None and len(self.light_hulls[light]):
+                hulls = self.light_hulls[light]  # a segment ending inside a hull crosses no face
+                r = np.concatenate([r, np.repeat(np.arange(n), hulls.size)])
+                p = np.concatenate([p, np.tile(hulls, n)])
             r, p = keep(~blocked[r], r, p)
             if r.size:
                 self.counters.upfront_tests += r.size

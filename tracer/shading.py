@@ -68,7 +68,7 @@ def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
         with np.errstate(invalid="ignore", divide="ignore"):
             aim = reach / reach_d[:, None]
         blocked = world.geometry.occluded(
-            origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows), outward
+            origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows), outward, light=j
         )
         stats["shadow"] += rows.size
         vis = ~blocked

@@ -297,21 +297,18 @@ class World:
         touched = np.zeros(len(lo), bool)
         touched[tb] = True
         geo.isolated = alone & volumetric & ~touched
-        # rays leaving a triangle or a plane may start inside a hull too: the hulls whose ball
-        # meets that triangle's box, or that plane, are their up-front tests (ids after the
-        # analytic ones: triangles A + f, planes A + T + j)
+        # rays leaving a triangle may start inside a hull too: the hulls whose ball meets that
+        # triangle's box are its up-front tests (ids after the analytic ones: A + f). Planes
+        # get none (their lists would hold every hull resting on them); a shadow segment that
+        # ends inside a hull crosses none of its faces, so each light lists the hulls holding it
         n_a, n_t = len(lo), len(corners)
-        pr, pc = [], []
-        for j in range(len(geo.plane_point)):
-            h = np.abs((ball_c - geo.plane_point[j]) @ geo.plane_normal[j]) <= ball_r * (1 + 1e-9)
-            hit = np.flatnonzero(h & volumetric)
-            pr.append(np.full(hit.size, n_a + n_t + j))
-            pc.append(hit)
         vt = volumetric[tb]
-        rows = np.concatenate([np.repeat(np.arange(n_a), np.diff(geo.nbr_start)),
-                               n_a + tt[vt], *pr]).astype(np.int64)  # fmt: skip
-        cols = np.concatenate([geo.nbr, tb[vt], *pc]).astype(np.int64)
-        geo.nbr_start, geo.nbr = csr(rows, cols, n_a + n_t + len(geo.plane_point))
+        rows = np.concatenate([np.repeat(np.arange(n_a), np.diff(geo.nbr_start)), n_a + tt[vt]])
+        cols = np.concatenate([geo.nbr, tb[vt]])
+        geo.nbr_start, geo.nbr = csr(rows.astype(np.int64), cols.astype(np.int64), n_a + n_t)
+        lp = self.light_pos[:, None, :] - ball_c[None, :, :]
+        inside = ((lp**2).sum(axis=2) <= (ball_r**2)[None, :]) & volumetric[None, :]
+        geo.light_hulls = [np.flatnonzero(row) for row in inside]
         eye = self.camera.eye
         geo.eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
         geo.hull_owner = owner
@@ -333,8 +330,6 @@ class World:
         m = kind == PLANE
         ng[m] = geo.plane_normal[idx[m]]
         mat[m] = self.plane_mat[idx[m]]
-        if n_a:  # planes and triangles have up-front lists too (hulls they may start in)
-            prim[m] = n_a + geo.n_exact + idx[m]
         m = kind == TRIANGLE
         f = idx[m]
         ng[m] = self.tri_ng[f]

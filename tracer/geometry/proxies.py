@@ -11,7 +11,11 @@ import numpy as np
 import trimesh
 
 INFLATE = 1e-4  # relative growth of every hull, far above float32's 6e-8 rounding
-SPHERE_SUBDIVISIONS = 0  # icosphere level of sphere hulls: 0 → 20 faces, 1 → 80, 2 → 320
+SPHERE_SUBDIVISIONS = None  # icosphere level of sphere hulls (0 → 20 faces, 1 → 80); None: auto
+AUTO_FINE_MAX = 2000  # auto: 80-face hulls up to this many spheres, 20-face ones beyond
+# 80 faces hug a sphere closer (fewer re-traces, more hulls isolated: 600 spheres, 1.13 Embree
+# calls per ray against 1.39 with 20 faces); past a few thousand spheres the 4x larger BVH
+# build costs more than that saves at SPD's 512x512 (balls_s4: 7,381 spheres).
 CONE_SIDES = 12  # prism sides of cone hulls
 
 
@@ -28,7 +32,11 @@ def _unit_hull(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
 
 def sphere_hulls(center: np.ndarray, radius: np.ndarray, subdivisions: int | None = None):
     """(vertices (k·nv, 3), faces (k·nf, 3), owner (k·nf,)) for k spheres."""
-    uv, uf = _unit_hull(SPHERE_SUBDIVISIONS if subdivisions is None else subdivisions)
+    if subdivisions is None:
+        subdivisions = SPHERE_SUBDIVISIONS
+    if subdivisions is None:
+        subdivisions = 1 if len(radius) <= AUTO_FINE_MAX else 0
+    uv, uf = _unit_hull(subdivisions)
     k = center.shape[0]
     r = radius * (1.0 + INFLATE) + INFLATE * 1e-2
     verts = center[:, None, :] + r[:, None, None] * uv[None, :, :]
