@@ -91,6 +91,47 @@ class Polygons:
     va: np.ndarray
     ub: np.ndarray  # (e,) edge end u
     vb: np.ndarray
+    # slabs: each polygon's v range cut into n bands; an edge is listed in every band its closed
+    # v interval meets. Only edges whose interval holds the point's v can cross its +u' ray
+    # (the others have both ends on one side), so testing the point's band's edges counts the
+    # same crossings as testing all edges: a 144-gon costs ~10 edge tests, not 144.
+    slab_v0: np.ndarray = None  # (p,) lowest v
+    slab_h: np.ndarray = None  # (p,) band height
+    slab_n: np.ndarray = None  # (p,) number of bands
+    slab_base: np.ndarray = None  # (p,) first band's global index
+    slab_start: np.ndarray = None  # (bands + 1,) CSR into slab_edge
+    slab_edge: np.ndarray = None  # edge rows, band by band
+
+    def __post_init__(self) -> None:
+        n = len(self.edge_count)
+        if self.slab_start is not None:
+            return
+        lo_v, hi_v = np.minimum(self.va, self.vb), np.maximum(self.va, self.vb)
+        owner = np.repeat(np.arange(n), self.edge_count)
+        v0 = np.full(n, np.inf)
+        v1 = np.full(n, -np.inf)
+        np.minimum.at(v0, owner, lo_v)
+        np.maximum.at(v1, owner, hi_v)
+        bands = np.clip(self.edge_count // 4, 1, 64)
+        h = (v1 - v0) / bands
+        h = np.where(h > 0.0, h, 1.0)
+        s0 = self._band(lo_v, v0[owner], h[owner], bands[owner])
+        s1 = self._band(hi_v, v0[owner], h[owner], bands[owner])
+        base = np.cumsum(bands) - bands
+        span = s1 - s0 + 1
+        edge = np.repeat(np.arange(len(owner)), span)
+        band = base[owner[edge]] + s0[edge] + (np.arange(edge.size) - np.repeat(
+            np.cumsum(span) - span, span))  # fmt: skip
+        order = np.argsort(band, kind="stable")
+        start = np.zeros(int(bands.sum()) + 1, np.int64)
+        np.add.at(start, band + 1, 1)
+        self.slab_v0, self.slab_h, self.slab_n, self.slab_base = v0, h, bands, base
+        self.slab_start, self.slab_edge = np.cumsum(start), edge[order]
+
+    @staticmethod
+    def _band(v, v0, h, n):
+        """Band of each v (monotone in v: the same formula for edges and query points)."""
+        return np.clip(np.floor((v - v0) / h), 0, n - 1).astype(np.int64)
 
     @classmethod
     def build(cls, polys: list[np.ndarray]) -> Polygons:
@@ -141,10 +182,12 @@ class Polygons:
         ax = self.axes[idx]
         pu = p[rows, ax[:, 0]]
         pv = p[rows, ax[:, 1]]
-        counts = self.edge_count[idx]
+        band = self.slab_base[idx] + self._band(pv, self.slab_v0[idx], self.slab_h[idx],
+                                                self.slab_n[idx])  # fmt: skip
+        counts = self.slab_start[band + 1] - self.slab_start[band]
         owner = np.repeat(rows, counts)
-        first = np.repeat(self.edge_start[idx] - np.cumsum(counts) + counts, counts)
-        edge = first + np.arange(owner.size)
+        first = np.repeat(self.slab_start[band] - np.cumsum(counts) + counts, counts)
+        edge = self.slab_edge[first + np.arange(owner.size)]
         inside = crossing_inside(
             pu[owner], pv[owner], self.ua[edge], self.va[edge], self.ub[edge], self.vb[edge],
             owner, k,
