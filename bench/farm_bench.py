@@ -62,7 +62,7 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
                 if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
                     break
             except httpx.HTTPError:
-                time.sleep(0.05)
+                time.sleep(0.25)  # gentle: the API shares the cores with the workers
         procs = [subprocess.Popen([*RAYFARM, "worker"], env=env, stderr=subprocess.DEVNULL)
                  for _ in range(workers)]  # fmt: skip
         try:
@@ -78,7 +78,7 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
                 "failed",
                 "cancelled",
             ):
-                time.sleep(0.05)
+                time.sleep(0.25)  # gentle: the API shares the cores with the workers
             wall = time.perf_counter() - t0
             img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
             out.write_bytes(img.content)
