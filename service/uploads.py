@@ -22,7 +22,7 @@ from pathlib import PurePosixPath
 
 from .errors import ApiError, error_at
 
-DOC_SUFFIXES = (".json", ".yaml", ".yml")
+DOC_SUFFIXES = (".json", ".yaml", ".yml", ".nff")
 ZIP_SUFFIXES = (".zip",)
 JSON_TYPES = ("application/json", "text/json")
 YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yaml")
@@ -70,10 +70,13 @@ def media_type(content_type: str | None) -> str:
 
 
 def doc_kind(filename: str | None, content_type: str | None = None) -> str | None:
-    """ "json" or "yaml" from a document's filename suffix, else its content type; else None."""
+    """ "json", "yaml" or "nff" from a document's filename suffix, else its content type; else
+    None."""
     suffix = PurePosixPath(filename or "").suffix.lower()
     if suffix == ".json":
         return "json"
+    if suffix == ".nff":
+        return "nff"
     if suffix in (".yaml", ".yml"):
         return "yaml"
     mtype = media_type(content_type)
@@ -212,10 +215,7 @@ def pick_scene(files: Mapping[str, bytes], loc: str = "zip") -> Upload:
     the files under its folder as assets, by paths relative to that folder."""
     docs = [p for p in files if p.lower().endswith(DOC_SUFFIXES)]
     if not docs:
-        others = sorted({PurePosixPath(p).suffix.lower() for p in files if "." in p})
-        if ".nff" in others:
-            raise unsupported("NFF (.nff) is not supported yet")
-        raise error_at(422, loc, "no scene document (.json, .yaml or .yml) in the zip")
+        raise error_at(422, loc, "no scene document (.json, .yaml, .yml or .nff) in the zip")
     depth = min(p.count("/") for p in docs)
     top = sorted(p for p in docs if p.count("/") == depth)
     if len(top) > 1:

@@ -541,8 +541,10 @@ BAD_UPLOADS = {
                                                  "uploaded"),
     "unknown content type": ({"content": b"hello", "headers": {"content-type": "text/plain"}},
                              415, "scene", "unsupported scene format"),
-    "nff scene part": ({"files": {"scene": ("s.nff", b"v\nfrom 0 0 5\n")}}, 415, "scene",
-                       "unsupported scene format"),
+    "unknown scene suffix": ({"files": {"scene": ("s.pov", b"#include")}}, 415, "scene",
+                             "unsupported scene format"),
+    "truncated nff": ({"files": {"scene": ("s.nff", b"v\nfrom 0 0 5\n")}}, 422, "line 1",
+                      "invalid scene"),
     "asset outside the folder": ({"files": [("scene", ("s.json", b"{}")),
                                             ("assets", ("../x.obj", CUBE_OBJ))]}, 400,
                                  "assets:../x.obj", ".."),
@@ -628,3 +630,29 @@ def test_healthz_is_503_without_redis(tmp_path):
         assert httpx.get(f"{server.url}/metrics", timeout=10).status_code == 503
     finally:
         server.stop()
+
+
+NFF = b"""v
+from 0 0 5
+at 0 0 0
+up 0 1 0
+angle 40
+hither 1
+resolution 24 18
+b 0.1 0.1 0.2
+l 2 3 4
+f 0.8 0.3 0.2 0.7 0.3 30 0 0
+s 0 0 0 1
+"""
+
+
+def test_nff_upload_renders(api, start_worker):
+    """NFF is accepted wherever a scene is (issue 5): read with the README's mapping."""
+    r = api.post("/api/v1/jobs", files={"scene": ("ball.nff", NFF)}, data={"tile_size": "8"})
+    assert r.status_code == 201, r.text
+    job = r.json()
+    assert (job["width"], job["height"], job["tiles_total"]) == (24, 18, 9)
+    start_worker(max_tiles=9).join(DEADLINE_S)
+    assert wait_status(api, job["id"])["status"] == "done"
+    exr = api.get(f"/api/v1/jobs/{job['id']}/image", params={"format": "exr"})
+    assert exr.status_code == 200

@@ -162,8 +162,8 @@ def test_pick_scene_errors():
     assert "ambiguous" in info.value.detail and "a.json" in info.value.detail
     with raises(422, "zip"):
         pick_scene({"a.obj": b"v"})
-    with raises(415, "scene"):
-        pick_scene({"scene.nff": b"v"})
+    up = pick_scene({"s/scene.nff": b"v", "s/notes.txt": b"x"})  # NFF is a scene document too
+    assert (up.doc_name, up.kind, up.assets) == ("s/scene.nff", "nff", {"notes.txt": b"x"})
 
 
 # -- bodies and parts --------------------------------------------------------------------------
@@ -174,8 +174,9 @@ def test_scene_kind():
     assert scene_kind(None, "application/zip", b"") == "zip"
     assert scene_kind("blob", None, b"PK\x03\x04") == "zip"
     assert scene_kind(None, None, b"{") == "document"
+    assert scene_kind("s.nff", None, b"v") == "document"
     with raises(415, "scene") as info:
-        scene_kind("s.nff", None, b"v")
+        scene_kind("s.pov", None, b"#")
     assert "unsupported scene format" in info.value.detail
 
 
@@ -215,7 +216,7 @@ def test_upload_from_parts():
         ([Part("scene", b"{}", "a.json"), Part("assets", b"v", "a.obj"),
           Part("assets", b"w", "./a.obj")], 422, "assets:a.obj"),
         ([Part("scene", b"{}", "a.json"), Part("colour", b"red")], 422, "colour"),
-        ([Part("scene", b"v", "a.nff")], 415, "scene"),
+        ([Part("scene", b"#", "a.pov")], 415, "scene"),
         ([Part("scene", zip_of({"s.json": b"{}", "a.obj": b"v"}), "s.zip"),
           Part("assets", b"w", "a.obj")], 422, "assets:a.obj"),
     ],
