@@ -29,9 +29,20 @@ sys.path.insert(0, str(ROOT / "bench"))
 from seeds_scene import seeds_scene  # noqa: E402
 
 from tracer.imageio import read_image  # noqa: E402
+from worker.queue import Queue  # noqa: E402
 from worker.redis_server import RedisServer, free_port  # noqa: E402
 
 RAYFARM = [sys.executable, "-m", "service.cli"]
+
+
+def iso(stamp: str) -> float:
+    from datetime import datetime
+
+    return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
+
+
+def rec_start(rec: dict) -> float:
+    return iso(rec["started_at"])
 
 
 def local_render(scene: Path, out: Path, workers: int, tile: int) -> float:
@@ -68,6 +79,7 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
         try:
             time.sleep(1.0)  # workers up and polling
             t0 = time.perf_counter()
+            t_submit = time.time()
             r = httpx.post(f"{base}/jobs", params={"tile_size": tile},
                            content=scene.read_bytes(),
                            headers={"content-type": "application/json"}, timeout=60)  # fmt: skip
@@ -82,6 +94,13 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
             wall = time.perf_counter() - t0
             img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
             out.write_bytes(img.content)
+            ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
+            tiles_t = [int(i.split("-")[0]) / 1000 for i, f in ev if f.get("type") == "tile"]
+            phases = {
+                "start_latency_s": rec_start(rec) - t_submit,
+                "render_span_s": (max(tiles_t) - min(tiles_t)) if tiles_t else 0.0,
+                "assembly_s": iso(rec["finished_at"]) - max(tiles_t) if tiles_t else 0.0,
+            }
             stats = srv.client().info("commandstats")
             calls = sum(int(v["calls"]) for v in stats.values())
             return {
@@ -90,6 +109,7 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
                 "tiles": rec["tiles_total"],
                 "worker_seconds": rec["stats"]["worker_seconds"],
                 "redis_calls": calls,
+                **phases,
             }
         finally:
             for p in procs:
@@ -125,6 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  through the farm (submit→done)  {farm['wall_s']:8.2f} s")
     print(f"  farm throughput / local         {share:8.1%}   (target >= 90%)")
     print(f"  Redis commands per tile         {farm['redis_calls'] / farm['tiles']:8.1f}")
+    print(f"  submit -> first tile taken      {farm['start_latency_s']:8.2f} s")
+    print(f"  first -> last tile committed    {farm['render_span_s']:8.2f} s")
+    print(f"  last tile -> job done (assembly){farm['assembly_s']:8.2f} s")
     print(f"  images bit-identical            {identical}")
     res = {**vars(args), "local_s": local_s, **{f"farm_{k}": v for k, v in farm.items()},
            "share": share, "identical": identical}  # fmt: skip
