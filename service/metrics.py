@@ -16,8 +16,6 @@ from prometheus_client.registry import Collector
 
 from worker.queue import TILE_SECONDS_BUCKETS, Queue, Status
 
-PAGE = 1000
-
 
 def tile_seconds_buckets(stats: dict[str, float]) -> list[tuple[str, float]]:
     """rf:stats per-bucket counts (`tile_s:<le>`) as Prometheus's cumulative buckets."""

@@ -15,6 +15,7 @@ from pathlib import Path, PurePosixPath
 
 from tracer.scene import Scene, SceneError, canonical_json, load_scene, mesh_files, scene_hash
 from tracer.world import World
+from worker import scene_cache
 from worker.queue import Queue
 
 from .errors import ApiError, error_at
@@ -40,12 +41,11 @@ def _invalid(doc_name: str, errors: list[dict]) -> ApiError:
 
 
 def write_assets(folder: Path, assets: dict[str, bytes]) -> None:
-    """Write the (already path-checked) files under folder."""
+    """Write the (already path-checked) files under folder, as workers will; a file that cannot
+    be stored is a 422 naming it."""
     for rel, data in assets.items():
-        dest = folder.joinpath(*PurePosixPath(rel).parts)
         try:
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_bytes(data)
+            scene_cache.write_assets(folder, {rel: data})
         except OSError as exc:  # e.g. 'a' uploaded as a file and as a folder ('a/b')
             msg = f"cannot store this file: {exc.strerror or exc}"
             raise error_at(422, f"assets:{rel}", msg) from None

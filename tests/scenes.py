@@ -5,10 +5,6 @@ from __future__ import annotations
 import copy
 
 
-def material(**kw) -> dict:
-    return kw
-
-
 def feature_scene(width: int = 48, height: int = 36, max_depth: int = 5) -> dict:
     """Every analytic feature: checker plane, mirror and glass spheres, concave polygon, smooth
     triangles, a cone, two lights."""

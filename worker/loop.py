@@ -43,7 +43,6 @@ class Worker:
         self.id = self.cfg.name or f"{self.host}-{os.getpid()}"
         self.scenes = SceneCache(queue)
         self.current: Tile | None = None
-        self.lease_lost = False
         self.tiles_done = 0
         self.rays = 0
         self.busy_s = 0.0
@@ -112,7 +111,7 @@ class Worker:
     def process(self, tile: Tile) -> str:
         """Render and commit one tile; returns the commit outcome."""
         with self._lock:
-            self.current, self.lease_lost = tile, False
+            self.current = tile
         _fault_hook(tile)
         start = time.perf_counter()
         try:
@@ -146,7 +145,8 @@ class Worker:
         with self._lock:
             tile = self.current
             if tile is not None and not self.q.renew(tile, self.id):
-                self.lease_lost = True
+                log.warning("job %s tile %d: lease lost; this result will be discarded",
+                            tile.job, tile.tile)  # fmt: skip
         self.q.heartbeat(
             self.id,
             {

@@ -22,14 +22,6 @@ def newell_normal(verts: np.ndarray) -> np.ndarray:
     return np.cross(verts, nxt).sum(axis=0) / 2.0
 
 
-def is_convex(verts: np.ndarray, normal: np.ndarray) -> bool:
-    """True when every turn has the same sign about the normal (collinear runs allowed)."""
-    e = np.roll(verts, -1, axis=0) - verts
-    turns = np.cross(e, np.roll(e, -1, axis=0)) @ normal
-    scale = np.abs(turns).max()
-    return bool((turns >= -1e-12 * scale).all() or (turns <= 1e-12 * scale).all())
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross products along the last axis (np.cross is slow on many small arrays)."""
     return np.stack(
@@ -49,7 +41,8 @@ def newell_normals(batch: np.ndarray) -> np.ndarray:
 
 
 def convex_mask(batch: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """is_convex of k polygons of m vertices, batch (k, m, 3), normals (k, 3) → (k,) bool."""
+    """True for each of k polygons whose turns all have one sign about its normal (collinear
+    runs allowed); k polygons of m vertices, batch (k, m, 3), normals (k, 3) → (k,) bool."""
     e = np.roll(batch, -1, axis=1) - batch
     turns = (_cross(e, np.roll(e, -1, axis=1)) * normals[:, None, :]).sum(axis=2)
     tol = 1e-12 * np.abs(turns).max(axis=1, keepdims=True)
