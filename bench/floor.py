@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import sys
 import time
 from collections.abc import Iterator
@@ -273,6 +272,7 @@ def print_floor(r: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from measure import save_results
     from seeds_scene import write_scene
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
@@ -288,9 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"Embree floor: {w}x{h}, spp {spp}, one process ...", flush=True)
     res = embree_floor(scene, w, h, spp)
     print_floor(res)
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(res, indent=2, default=str) + "\n")
-    print(f"\nresults: {args.json}")
+    save_results(args.json, res)
     return 0
 
 

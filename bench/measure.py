@@ -106,3 +106,12 @@ def run_measured(cmd: list[str], poll_s: float = 0.2, cwd: str | Path | None = N
         peak_rss_tree_mib=peak / 1024,
         maxrss_single_mib=max(hwm.values(), default=0) / 1024,
     )
+
+
+def save_results(path: Path, res: dict) -> None:
+    """Write a benchmark's results as JSON and say where."""
+    import json
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(res, indent=2, default=str) + "\n")
+    print(f"\nresults: {path}")

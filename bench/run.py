@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from measure import run_measured
+from measure import run_measured, save_results
 from povray import ensure_povray, run_povray, to_pov
 from seeds_scene import write_scene
 
@@ -285,9 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nEmbree floor: {floor['error']}")
     if res.get("hulls"):
         print_hulls(res["hulls"])
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(res, indent=2, default=str) + "\n")
-    print(f"\nresults: {args.json}")
+    save_results(args.json, res)
     return 0
 
 

@@ -43,7 +43,6 @@ measured run and its reading.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -55,7 +54,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from measure import run_measured
+from measure import run_measured, save_results
 from povray import ensure_povray, parse_stats
 from run import cores, rayfarm_exe, read_rayfarm_stats
 
@@ -508,9 +507,7 @@ def main(argv: list[str] | None = None) -> int:
         res["scenes"][name] = row
     res["machine"]["load_avg_end"] = os.getloadavg()
     print_tables(res)
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(res, indent=2, default=str) + "\n")
-    print(f"\nresults: {args.json}")
+    save_results(args.json, res)
     return 0
 
 
