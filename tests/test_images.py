@@ -67,7 +67,19 @@ def test_supersampling_is_tiling_invariant_and_converges(doc):
     other_seed = World(load_scene({**doc4, "image": {**doc4["image"], "seed": 4}}))
     b = render_image(other_seed, tile_size=64)
     assert not np.array_equal(a, b)  # the seed matters
-    assert np.abs(a - b).mean() < 0.02  # but both estimate the same image
+    # but both estimate the same image: independent unbiased estimates differ by O(1/sqrt(spp))
+    # (stratification only makes that faster), so 4x the samples must at least halve the gap,
+    # and the two 9-spp images agree better with each other than with the pixel-centre image
+    # (measured: 0.0124 at 9 spp, 0.0047 at 36 spp, 0.033 against the centre image)
+    gap9 = np.abs(a - b).mean()
+    centre = render_image(World(load_scene(doc)), tile_size=64)
+    assert gap9 < np.abs(a - centre).mean()
+
+    def at36(seed):
+        return render_image(World(load_scene({**doc4, "image": {**doc4["image"], "spp": 36,
+                                                                  "seed": seed}})), 64)  # fmt: skip
+
+    assert np.abs(at36(3) - at36(4)).mean() <= 0.5 * gap9
 
 
 @pytest.mark.parametrize(
