@@ -115,13 +115,15 @@ def cmd_up(args) -> int:
     stopping = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stopping.set())
     try:
-        api.start()
-        base = f"http://{args.host}:{args.port}"
-        _wait_healthy(base, timeout=30)
+        # Workers need only Redis: start them first, so they warm up while the API does, and so
+        # a healthy API means every process of the farm exists.
         env = {**os.environ, "RAYFARM_LEASE_MS": str(args.lease_ms)}
         for _ in range(max(0, args.workers)):
             workers.append(subprocess.Popen([sys.executable, "-m", "service.cli", "worker"],
                                             env=env))  # fmt: skip
+        api.start()
+        base = f"http://{args.host}:{args.port}"
+        _wait_healthy(base, timeout=30)
         where = f"Redis {redis_srv.url} (data in {data / 'redis'})" if redis_srv else "REDIS_URL"
         print(f"rayfarm is up: dashboard {base}/  ({len(workers)} workers, {where})", flush=True)
         if args.submit:

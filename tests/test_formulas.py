@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from scenes import one_scene
-from tracer.geometry import cone, plane, sphere
+from tracer.geometry import cone, plane, sphere, triangle
 from tracer.geometry.polygon import Polygons
 from tracer.intersect import PLANE, TRIANGLE
 from tracer.render import render_tile
@@ -160,6 +160,18 @@ def test_polygon_seen_from_behind():
     pts = [(2, 0.5), (2, 1.5), (0.5, 2.5)]
     np.testing.assert_array_equal(poly_t(C_SHAPE, pts, z0=-2.0), [2.0, np.inf, 2.0])
     np.testing.assert_array_equal(poly_t(C_SHAPE, pts, z0=2.0, reverse=True), [2.0, np.inf, 2.0])
+
+
+def test_exact_triangle_test_t_and_barycentrics():
+    """Möller–Trumbore in float64 (used for a polygon's coplanar partners): the corners of
+    (0,0,0), (2,0,0), (0,2,0) hit straight down at (0.5, 1, ·) give t = 3 and u = 0.25, v = 0.5
+    (weights of corners 1 and 2, Embree's convention); outside, parallel and behind miss."""
+    corners = np.tile([[[0.0, 0, 0], [2, 0, 0], [0, 2, 0]]], (4, 1, 1))
+    o = np.array([[0.5, 1, 3], [1.5, 1.5, 3], [0.5, 0.5, 1], [0.5, 0.5, -1]])
+    d = np.array([[0.0, 0, -1], [0, 0, -1], [1, 0, 0], [0, 0, -1]])
+    t, u, v = triangle.intersect(corners, o, d)
+    np.testing.assert_array_equal(t, [3.0, np.inf, np.inf, np.inf])
+    assert (u[0], v[0]) == (0.25, 0.5)
 
 
 # -- barycentric normal interpolation -----------------------------------------------------------

@@ -22,7 +22,7 @@ import reference_tracer
 import trimesh
 
 from scenes import one_scene, transformed
-from tracer.intersect import CONE, MISS, SPHERE
+from tracer.intersect import CONE, MISS, SPHERE, TRIANGLE
 from tracer.render import render_image
 from tracer.scene import SceneError, load_scene
 from tracer.world import SPAWN_EPS, World
@@ -341,6 +341,52 @@ def test_overlapping_coplanar_polygons_and_triangles_have_no_holes():
     d = np.where(in_quad & in_poly, np.minimum(d_quad, d_poly), np.where(in_quad, d_quad, d_poly))
     assert (d <= ATOL).all(), np.argwhere(d > ATOL)[:8]
     assert in_quad.any() and in_poly.any() and (in_quad & in_poly).any()
+
+
+def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it():
+    """A non-convex polygon's Embree hull is its flat bounding rectangle; a ray that crosses it
+    and misses the polygon restarts a step (accel.RESTART) past it. A triangle quad 3e-7
+    (normalised) behind that plane, inside the step, is always behind the rectangle for Embree,
+    so the step jumps it unless the polygon's coplanar partners are tested: every ray aimed
+    at the quad outside the polygon must hit the quad (without the partners, some do not)."""
+    quad = {"type": "triangles", "material": "red",
+            "vertices": [[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]],
+            "faces": [[0, 2, 1], [0, 3, 2]]}  # fmt: skip
+    notch = [[-0.8, 0, -0.8], [0.8, 0, -0.8], [0.8, 0, 0.8], [0, 0, 0], [-0.8, 0, 0.8]]
+    doc = coplanar_doc([quad], {"red": RED, "blue": BLUE})
+    world = World(load_scene(doc))
+    lift = 3e-7 * world.scale  # the polygon (and its rectangle) in front of the quad
+    poly = {"type": "polygon", "material": "blue", "vertices": [[x, lift, z] for x, _, z in notch]}
+    other = {
+        "type": "polygon",
+        "material": "blue",  # coplanar with it, overlapping: a partner
+        "vertices": [[x + 0.1, lift, z] for x, _, z in notch],
+    }
+    above = {
+        "type": "triangles",
+        "material": "red",  # 0.1 above: not a partner
+        "vertices": [[-1, 0.1, -1], [-0.9, 0.1, -1], [-1, 0.1, -0.9]],
+        "faces": [[0, 1, 2]],
+    }
+    world = World(load_scene(coplanar_doc([quad, poly, other, above], {"red": RED, "blue": BLUE})))
+    geo = world.geometry
+    a = geo.n_analytic
+    assert a == 2 and sorted(geo.flat_face.tolist()) == [0, 1]
+    assert sorted(geo.flat_nbr[geo.flat_start[0] : geo.flat_start[1]].tolist()) == [1, a, a + 1]
+    # rays straight down at points of the quad inside the rectangle but outside both polygons
+    xz = np.array([[0.0, 0.4], [0.05, 0.6], [-0.05, 0.75], [0.02, 0.3]])
+    target = np.column_stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]])
+    o = world.to_local(target + [0.0, 1.0, 0.0])
+    d = np.tile([0.0, -1.0, 0.0], (len(xz), 1))
+    origin = np.full(len(xz), -1)
+    hits = geo.closest(o, d, origin)
+    assert (hits.kind == TRIANGLE).all() and set(hits.idx.tolist()) <= {0, 1}
+    np.testing.assert_allclose(world.to_world(o + hits.t[:, None] * d), target, atol=1e-9)
+    past = np.full(len(xz), 2.0 / world.scale)  # shadow segments through the quad
+    assert geo.occluded(o, d, past, origin).all()
+    geo.flat_nbr = geo.flat_nbr[:0]  # the walk without partners: the quad is jumped
+    assert (geo.closest(o, d, origin).kind != TRIANGLE).any()
+    assert not geo.occluded(o, d, past, origin).any()
 
 
 def test_decal_on_a_plane():

@@ -198,6 +198,8 @@ def ball_triangle_pairs(
         near = (gap * gap).sum(axis=1) <= (radius[ball] * (1 + 1e-9)) ** 2
         balls.append(ball[near])
         tris.append(tri[near])
+    if not balls:  # no ball reaches any triangle's box
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return np.concatenate(balls), np.concatenate(tris)
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .accel import MAX_HULL_STEPS, RESTART, Counters, EmbreeMesh
-from .geometry import cone, plane, sphere
+from .geometry import cone, plane, sphere, triangle
 from .geometry.polygon import Polygons
 from .vec import dot, keep, max_abs, take
 
@@ -60,6 +60,12 @@ class Geometry:
     ball_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # hull bounding balls
     ball_r: np.ndarray = field(default_factory=lambda: np.zeros(0))
     light_hulls: list = field(default_factory=list)  # per light: hulls whose ball holds it
+    # coplanar partners of each non-convex polygon (CSR by polygon): the surfaces lying in its
+    # plane over its rectangle, analytic ids or A + j for the exact triangle flat_face[j]
+    flat_start: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
+    flat_nbr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    flat_corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
+    flat_face: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     counters: Counters = field(default_factory=Counters)
     record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
@@ -174,6 +180,51 @@ class Geometry:
             t_lo[sel] = np.maximum(0.0, -b + np.sqrt(np.maximum(b * b - c, 0.0)))
         return t_lo
 
+    def _partners(self, rows: np.ndarray, g: np.ndarray):
+        """(rows, ids): each ray beside every coplanar partner of the hull primitive g it passed.
+
+        A non-convex polygon's hull is its flat bounding rectangle. A ray that crosses it and
+        misses the polygon restarts a step past it, which would also step past any surface in
+        the same plane (a tie Embree may break either way): a hole. Its partners are tested
+        instead, exactly."""
+        k = g - (self.n_spheres + self.n_cones)
+        sel = k >= 0
+        rows, k = rows[sel], k[sel]
+        cnt = self.flat_start[k + 1] - self.flat_start[k]
+        r = np.repeat(rows, cnt)
+        first = np.repeat(self.flat_start[k] - np.cumsum(cnt) + cnt, cnt)
+        return r, self.flat_nbr[first + np.arange(r.size)]
+
+    def _test_any(self, p: np.ndarray, o: np.ndarray, d: np.ndarray):
+        """(t, u, v) of rays against ids p: analytic (< A) or coplanar triangles (A + j)."""
+        a = self.n_analytic
+        t, u, v = np.full(len(p), np.inf), np.zeros(len(p)), np.zeros(len(p))
+        m = p < a
+        if m.any():
+            t[m] = self.test(p[m], o[m], d[m])
+        m = ~m
+        if m.any():
+            t[m], u[m], v[m] = triangle.intersect(self.flat_corners[p[m] - a], o[m], d[m])
+        return t, u, v
+
+    def _take_partners(self, h: Hits, o: np.ndarray, d: np.ndarray, rows, g) -> None:
+        r, p = self._partners(rows, g)
+        if r.size == 0:
+            return
+        t, u, v = self._test_any(p, take(o, r), take(d, r))
+        order = np.lexsort((t, r))
+        r, p, t, u, v = r[order], p[order], t[order], u[order], v[order]
+        first = np.ones(r.size, bool)
+        first[1:] = r[1:] != r[:-1]
+        r, p, t, u, v = keep(first & (t < h.t[r]), r, p, t, u, v)
+        a = self.n_analytic
+        tri = p >= a
+        h.t[r] = t
+        h.kind[r] = np.where(tri, TRIANGLE, self.analytic_kind(np.minimum(p, a - 1)))
+        h.idx[r] = np.where(tri, self.flat_face[np.maximum(p - a, 0)], self.analytic_local(p))
+        h.u[r] = u
+        h.v[r] = v
+
     def _take(self, h: Hits, rows: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Keep analytic hits that beat the current best; returns which did."""
         better = t < h.t[rows]
@@ -240,6 +291,8 @@ class Geometry:
                 rows, t_lo, tf, face, last, scale = keep(~exact, rows, t_lo, tf, face, last, scale)
             g = self.hull_owner[face - n_exact]
             took = self._take(h, rows, g, self.test(g, take(o, rows), take(d, rows)))
+            if self.flat_nbr.size:
+                self._take_partners(h, o, d, rows[~took], g[~took])
             t_lo = t_lo + tf + RESTART * scale * np.where(face == last, 64, 1)
             # an isolated hull holds no other surface: its primitive's hit is final
             more = ~(took & self.isolated[g]) & (t_lo < h.t[rows])
@@ -305,6 +358,11 @@ class Geometry:
             )
             g = self.hull_owner[face - n_exact]
             inside = self.test(g, orow, drow) < dr
+            if self.flat_nbr.size:
+                r, p = self._partners(rows[~inside], g[~inside])
+                if r.size:
+                    blocked[r[self._test_any(p, take(o, r), take(d, r))[0] < dist[r]]] = True
+                    inside |= blocked[rows]
             blocked[rows[inside]] = True
             t_lo = t_lo + tf + RESTART * scale * np.where(face == last, 64, 1)
             rows, t_lo, last = keep(~inside & (t_lo < dr), rows, t_lo, face)

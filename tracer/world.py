@@ -21,7 +21,12 @@ from .geometry import sphere as sphere_geo
 from .geometry.polygon import Polygons, convex_mask, newell_normals
 from .intersect import CONE, PLANE, POLYGON, SPHERE, TRIANGLE, Geometry, Hits
 from .loaders.meshes import object_arrays
-from .vec import normalize
+from .vec import dot, normalize
+
+# a surface this close to a non-convex polygon's plane (normalised units, relative to
+# max(1, |offset|)) is its coplanar partner: 64x the hull walk's restart step (accel.RESTART)
+# with margin, so nothing the step can jump over is left out
+COPLANAR_TOL = 1e-4
 
 SPAWN_EPS = 2e-5  # secondary/shadow origin offset along Ng, relative to max(1, |P'|) (normalised)
 
@@ -297,6 +302,8 @@ class World:
         touched = np.zeros(len(lo), bool)
         touched[tb] = True
         geo.isolated = alone & volumetric & ~touched
+        if concave:
+            self._coplanar_partners(geo, groups[-1][0], corners, i[meet], j[meet])
         # rays leaving a triangle may start inside a hull too: the hulls whose ball meets that
         # triangle's box are its up-front tests (ids after the analytic ones: A + f). Planes
         # get none (their lists would hold every hull resting on them); a shadow segment that
@@ -313,6 +320,31 @@ class World:
         geo.eye_prims = np.flatnonzero(volumetric & (lo <= eye).all(1) & (hi >= eye).all(1))
         geo.hull_owner = owner
         return hv, hf
+
+    def _coplanar_partners(self, geo: Geometry, rect_v, corners, i, j) -> None:
+        """Fill geo.flat_*: for each non-convex polygon, the exact triangles and the other
+        non-convex polygons that lie in its plane (every vertex within COPLANAR_TOL) and meet
+        its rectangle's bounding ball (see Geometry._partners)."""
+        a0 = geo.n_spheres + geo.n_cones
+        k = len(geo.polys.edge_count)
+        n, off = geo.polys.normal, dot(geo.polys.normal, geo.polys.point)
+        tol = COPLANAR_TOL * np.maximum(1.0, np.abs(off))
+        pb, tt = ball_triangle_pairs(geo.ball_c[a0:], geo.ball_r[a0:], corners.min(axis=1),
+                                     corners.max(axis=1))  # fmt: skip
+        gap = np.abs(np.einsum("pj,pmj->pm", n[pb], corners[tt]) - off[pb, None]).max(axis=1)
+        pb, tt = pb[gap <= tol[pb]], tt[gap <= tol[pb]]
+        sel = (i >= a0) & (j >= a0)
+        pi, pj = i[sel] - a0, j[sel] - a0
+        rect = rect_v.reshape(k, 4, 3)
+        gap = np.abs(np.einsum("pj,pmj->pm", n[pi], rect[pj]) - off[pi, None]).max(axis=1)
+        pi, pj = pi[gap <= tol[pi]], pj[gap <= tol[pi]]
+        faces, slot = np.unique(tt, return_inverse=True)
+        geo.flat_face = faces.astype(np.int64)
+        geo.flat_corners = corners[faces]
+        geo.flat_start, geo.flat_nbr = csr(
+            np.concatenate([pb, pi]).astype(np.int64),
+            np.concatenate([geo.n_analytic + slot, a0 + pj]).astype(np.int64), k,
+        )  # fmt: skip
 
     # -- surfaces -----------------------------------------------------------------------------
     def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:
