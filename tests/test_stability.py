@@ -22,7 +22,7 @@ import reference_tracer
 import trimesh
 
 from scenes import one_scene, transformed
-from tracer.intersect import CONE, MISS, SPHERE, TRIANGLE
+from tracer.intersect import CONE, MISS, POLYGON, SPHERE, TRIANGLE
 from tracer.render import render_image
 from tracer.scene import SceneError, load_scene
 from tracer.world import SPAWN_EPS, World
@@ -387,6 +387,25 @@ def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it(
     geo.flat_nbr = geo.flat_nbr[:0]  # the walk without partners: the quad is jumped
     assert (geo.closest(o, d, origin).kind != TRIANGLE).any()
     assert not geo.occluded(o, d, past, origin).any()
+
+
+def test_a_ray_past_one_polygons_rectangle_still_meets_a_coplanar_polygon_behind_it():
+    """The same with two non-convex polygons and no triangle (gears_s4 stacks its gears so):
+    the second polygon, 3e-7 behind the first's plane, is its partner and is hit."""
+    notch = [[-0.8, 0, -0.8], [0.8, 0, -0.8], [0.8, 0, 0.8], [0, 0, 0], [-0.8, 0, 0.8]]
+    back = {"type": "polygon", "material": "red", "vertices": [[x, 0, -z] for x, _, z in notch]}
+    doc = coplanar_doc([back], {"red": RED, "blue": BLUE})
+    lift = 3e-7 * World(load_scene(doc)).scale
+    front = {"type": "polygon", "material": "blue",
+             "vertices": [[x, lift, z] for x, _, z in notch]}  # fmt: skip
+    world = World(load_scene(coplanar_doc([back, front], {"red": RED, "blue": BLUE})))
+    geo = world.geometry
+    assert len(geo.flat_face) == 0 and geo.flat_nbr.tolist() == [1, 0]
+    xz = np.array([[0.0, 0.5], [0.05, 0.6], [-0.05, 0.75]])  # in back, outside front
+    o = world.to_local(np.column_stack([xz[:, 0], np.ones(len(xz)), xz[:, 1]]))
+    d = np.tile([0.0, -1.0, 0.0], (len(xz), 1))
+    hits = geo.closest(o, d, np.full(len(xz), -1))
+    assert (hits.kind == POLYGON).all() and (hits.idx == 0).all()
 
 
 def test_decal_on_a_plane():

@@ -118,9 +118,12 @@ def overlap_pairs(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarra
     a, b = _pairs_after(group_end - np.arange(key.size) - 1)
     i, j = box[a], box[b]
     bigs = np.flatnonzero(big)
-    if bigs.size:
-        i = np.concatenate([i, np.repeat(bigs, n)])
-        j = np.concatenate([j, np.tile(np.arange(n), bigs.size)])
+    for part in np.array_split(bigs, -(-bigs.size * n // 4_000_000)) if bigs.size else ():
+        # boxes spanning many cells: tested against every box directly, in bounded chunks
+        hit = ((lo[part, None] <= hi[None]) & (lo[None] <= hi[part, None])).all(axis=2)
+        a, b = np.nonzero(hit)
+        i = np.concatenate([i, part[a]])
+        j = np.concatenate([j, b])
     i, j = np.minimum(i, j), np.maximum(i, j)
     keep = i != j
     code = np.sort(i[keep] * n + j[keep])  # sort-based dedupe: np.unique hashes, ~10x slower

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -71,14 +72,25 @@ def cmd_render(args) -> int:
 
         bar = tqdm(total=1, unit="tile", desc=out.name, mininterval=0.5)
 
+    # the scene's hash (for the image's metadata) is computed while the tiles render: the
+    # thread starts with the first finished tile, after the pool has forked
+    hashing: dict = {}
+
     def progress(done: int, total: int) -> None:
+        if not hashing:
+            hashing["thread"] = threading.Thread(
+                target=lambda: hashing.setdefault("hash", scene_hash(scene)), daemon=True
+            )
+            hashing["thread"].start()
+        if bar is None:
+            return
         if bar.total != total:
             bar.reset(total=total)
         bar.update(done - bar.n)
 
     start = time.perf_counter()
     try:
-        img, stats = render_parallel(scene, args.tile_size, args.workers, progress if bar else None)
+        img, stats = render_parallel(scene, args.tile_size, args.workers, progress)
     except SceneError as err:  # mesh files are read when the scene is built
         print(f"rayfarm: invalid scene {args.scene}:\n{err}", file=sys.stderr)
         return 2
@@ -86,8 +98,10 @@ def cmd_render(args) -> int:
         if bar:
             bar.close()
     seconds = time.perf_counter() - start
+    if hashing:
+        hashing["thread"].join()
     meta = {
-        "rayfarm:scene_hash": scene_hash(scene),
+        "rayfarm:scene_hash": hashing.get("hash") or scene_hash(scene),
         "rayfarm:spp": scene.image.spp,
         "rayfarm:max_depth": scene.image.max_depth,
         "rayfarm:render_seconds": float(seconds),

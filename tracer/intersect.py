@@ -220,10 +220,12 @@ class Geometry:
         a = self.n_analytic
         tri = p >= a
         h.t[r] = t
-        h.kind[r] = np.where(tri, TRIANGLE, self.analytic_kind(np.minimum(p, a - 1)))
-        h.idx[r] = np.where(tri, self.flat_face[np.maximum(p - a, 0)], self.analytic_local(p))
         h.u[r] = u
         h.v[r] = v
+        h.kind[r[tri]] = TRIANGLE
+        h.idx[r[tri]] = self.flat_face[p[tri] - a]
+        h.kind[r[~tri]] = self.analytic_kind(p[~tri])
+        h.idx[r[~tri]] = self.analytic_local(p[~tri])
 
     def _take(self, h: Hits, rows: np.ndarray, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Keep analytic hits that beat the current best; returns which did."""

@@ -124,35 +124,45 @@ class World:
         return x * self.scale + self.centre
 
     def _collect(self, scene, mat_index) -> None:
-        """Read every object into world-space lists; fix the normalisation from their bounds."""
-        planes, spheres, cones, polys, tris = [], [], [], [], []
+        """Read every object into world-space arrays and lists; fix the normalisation from their
+        bounds. Spheres and cones become arrays in one pass (SPD's scenes hold 8,000 of them)."""
+        planes, polys, tris = [], [], []
+        sph: list[tuple] = []
+        cones: list[tuple] = []
         lo, hi = [], []
         for index, obj in enumerate(scene.objects):
             m = mat_index[obj.material]
-            if obj.type == "plane":
+            kind = obj.type
+            if kind == "sphere":
+                sph.append((*obj.center, obj.radius, m))
+            elif kind == "cone":
+                cones.append((*obj.base, *obj.apex, obj.base_radius, obj.apex_radius, m))
+            elif kind == "polygon":
+                polys.append((np.array(obj.vertices, float), m))
+            elif kind == "plane":
                 planes.append((np.array(obj.point, float), np.array(obj.normal, float), m))
-            elif obj.type == "sphere":
-                c, r = np.array(obj.center, float), float(obj.radius)
-                spheres.append((c, r, m))
-                lo.append(c - r)
-                hi.append(c + r)
-            elif obj.type == "cone":
-                b, a = np.array(obj.base, float), np.array(obj.apex, float)
-                cones.append((b, float(obj.base_radius), a, float(obj.apex_radius), m))
-                rr = max(obj.base_radius, obj.apex_radius)
-                lo.append(np.minimum(a, b) - rr)
-                hi.append(np.maximum(a, b) + rr)
-            elif obj.type == "polygon":
-                v = np.array(obj.vertices, float)
-                polys.append((v, m))
-                lo.append(v.min(0))
-                hi.append(v.max(0))
             else:
                 v, f, vn = object_arrays(scene, index)
                 tris.append((np.asarray(v, float), np.asarray(f, np.int64), vn, m))
                 if len(v):
                     lo.append(v.min(0))
                     hi.append(v.max(0))
+        sph_a = np.array(sph, float).reshape(-1, 5)
+        spheres = (sph_a[:, :3], sph_a[:, 3], sph_a[:, 4].astype(np.int64))
+        cone_a = np.array(cones, float).reshape(-1, 9)
+        cones = (cone_a[:, 0:3], cone_a[:, 6], cone_a[:, 3:6], cone_a[:, 7],
+                 cone_a[:, 8].astype(np.int64))  # fmt: skip
+        if len(sph_a):
+            lo.append((spheres[0] - spheres[1][:, None]).min(0))
+            hi.append((spheres[0] + spheres[1][:, None]).max(0))
+        if len(cone_a):
+            rr = np.maximum(cones[1], cones[3])[:, None]
+            lo.append((np.minimum(cones[0], cones[2]) - rr).min(0))
+            hi.append((np.maximum(cones[0], cones[2]) + rr).max(0))
+        if polys:
+            allv = np.concatenate([v for v, _ in polys])
+            lo.append(allv.min(0))
+            hi.append(allv.max(0))
         if lo:
             blo, bhi = np.min(lo, axis=0), np.max(hi, axis=0)
             self.centre = (blo + bhi) / 2.0
@@ -172,30 +182,36 @@ class World:
         pn = normalize(np.array([n for _, n, _ in planes], float).reshape(-1, 3))
         self.plane_mat = np.array([m for *_, m in planes], np.int64)
         # spheres and cones
-        sc = np.array([loc(c) for c, _, _ in spheres]).reshape(-1, 3)
-        sr = np.array([r for _, r, _ in spheres], float) / self.scale
-        self.sphere_mat = np.array([m for *_, m in spheres], np.int64)
-        cb = np.array([loc(b) for b, *_ in cones]).reshape(-1, 3)
-        ca = np.array([loc(a) for _, _, a, _, _ in cones]).reshape(-1, 3)
+        sc, sr = loc(spheres[0]), spheres[1] / self.scale
+        self.sphere_mat = spheres[2]
+        cb, ca = loc(cones[0]), loc(cones[2])
         axis = ca - cb
         ch = np.linalg.norm(axis, axis=1)
         axis = axis / np.where(ch > 0, ch, 1.0)[:, None]
-        r0 = np.array([c[1] for c in cones], float) / self.scale
-        r1 = np.array([c[3] for c in cones], float) / self.scale
+        r0, r1 = cones[1] / self.scale, cones[3] / self.scale
         slope = (r1 - r0) / np.where(ch > 0, ch, 1.0)
-        self.cone_mat = np.array([c[4] for c in cones], np.int64)
+        self.cone_mat = cones[4]
         # polygons: convex ones become exact triangle fans, the rest keep the crossing test;
         # processed in batches of equal vertex count (gears has 9,345 polygons)
         concave, concave_mat = [], []
         by_size: dict[int, list[int]] = {}
-        for i, (v, m) in enumerate(polys):
-            # a repeated vertex (zero-length edge) would hide the turn it sits on from the
-            # convexity test; the polygon is the same without it
-            distinct = (v != np.roll(v, 1, axis=0)).any(axis=1)
-            if not distinct.all():
-                polys[i] = (v := v[distinct], m)
+        for i, (v, _) in enumerate(polys):
             by_size.setdefault(len(v), []).append(i)
+        # a repeated vertex (zero-length edge) would hide the turn it sits on from the convexity
+        # test; the polygon is the same without it (checked batch by batch; the rare polygon
+        # with one is moved to the batch of its new size)
+        for m_count in sorted(by_size, reverse=True):
+            ids = by_size[m_count]
+            batch = np.stack([polys[i][0] for i in ids])
+            distinct = (batch != np.roll(batch, 1, axis=1)).any(axis=2)
+            for j in np.flatnonzero(~distinct.all(axis=1)):
+                v, m = polys[ids[j]]
+                polys[ids[j]] = (v := v[distinct[j]], m)
+                by_size.setdefault(len(v), []).append(ids[j])
+            by_size[m_count] = [i for i in ids if len(polys[i][0]) == m_count]
         for m_count, ids in by_size.items():
+            if m_count < 3 or not ids:
+                continue
             batch = loc(np.stack([polys[i][0] for i in ids]))
             mats = np.array([polys[i][1] for i in ids], np.int64)
             convex = convex_mask(batch, newell_normals(batch))
@@ -298,7 +314,10 @@ class World:
         meet = np.linalg.norm(ball_c[i] - ball_c[j], axis=1) <= (ball_r[i] + ball_r[j]) * (1 + 1e-9)
         alone = np.ones(len(lo), bool)
         alone[i[meet]] = False
-        tb, tt = ball_triangle_pairs(ball_c, ball_r, corners.min(axis=1), corners.max(axis=1))
+        vol = np.flatnonzero(volumetric)  # flat hulls need no (ball, triangle) pairs
+        tb, tt = ball_triangle_pairs(ball_c[vol], ball_r[vol], corners.min(axis=1),
+                                     corners.max(axis=1))  # fmt: skip
+        tb = vol[tb]
         touched = np.zeros(len(lo), bool)
         touched[tb] = True
         geo.isolated = alone & volumetric & ~touched
@@ -329,10 +348,20 @@ class World:
         k = len(geo.polys.edge_count)
         n, off = geo.polys.normal, dot(geo.polys.normal, geo.polys.point)
         tol = COPLANAR_TOL * np.maximum(1.0, np.abs(off))
-        pb, tt = ball_triangle_pairs(geo.ball_c[a0:], geo.ball_r[a0:], corners.min(axis=1),
-                                     corners.max(axis=1))  # fmt: skip
+        # triangles in a polygon's plane (every corner within tol of it) whose box meets the
+        # polygon's ball
+        if k * len(corners) <= 50_000_000:  # few polygons: first corners, all pairs
+            pb, tt = np.nonzero(np.abs(n @ corners[:, 0].T - off[:, None]) <= tol[:, None])
+        else:  # many: the (ball, triangle box) sweep first
+            pb, tt = ball_triangle_pairs(geo.ball_c[a0:], geo.ball_r[a0:], corners.min(axis=1),
+                                         corners.max(axis=1))  # fmt: skip
         gap = np.abs(np.einsum("pj,pmj->pm", n[pb], corners[tt]) - off[pb, None]).max(axis=1)
         pb, tt = pb[gap <= tol[pb]], tt[gap <= tol[pb]]
+        c, r = geo.ball_c[a0 + pb], geo.ball_r[a0 + pb]
+        box = corners[tt]
+        gap = np.maximum(np.maximum(box.min(axis=1) - c, c - box.max(axis=1)), 0.0)
+        near = (gap * gap).sum(axis=1) <= (r * (1 + 1e-9)) ** 2
+        pb, tt = pb[near], tt[near]
         sel = (i >= a0) & (j >= a0)
         pi, pj = i[sel] - a0, j[sel] - a0
         rect = rect_v.reshape(k, 4, 3)

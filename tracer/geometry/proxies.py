@@ -8,7 +8,6 @@ hence the small inflation.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 INFLATE = 1e-4  # relative growth of every hull, far above float32's 6e-8 rounding
 SPHERE_SUBDIVISIONS = None  # icosphere level of sphere hulls (0 → 20 faces, 1 → 80); None: auto
@@ -19,10 +18,35 @@ AUTO_FINE_MAX = 2000  # auto: 80-face hulls up to this many spheres, 20-face one
 CONE_SIDES = 12  # prism sides of cone hulls
 
 
+def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices on the unit sphere, faces) of an icosahedron whose faces are split in four
+    `subdivisions` times (20 · 4^s faces), midpoints pushed out to the sphere. Written here
+    rather than imported from trimesh: that import costs ~75 ms of every render's start-up."""
+    g = (1.0 + 5.0**0.5) / 2.0
+    v = np.array([[-1, g, 0], [1, g, 0], [-1, -g, 0], [1, -g, 0], [0, -1, g], [0, 1, g],
+                  [0, -1, -g], [0, 1, -g], [g, 0, -1], [g, 0, 1], [-g, 0, -1], [-g, 0, 1]],
+                 dtype=np.float64)  # fmt: skip
+    f = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9],
+                  [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2],
+                  [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10],
+                  [8, 6, 7], [9, 8, 1]], dtype=np.int64)  # fmt: skip
+    v /= np.linalg.norm(v, axis=1)[:, None]
+    for _ in range(subdivisions):
+        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
+        mid = v[uniq[:, 0]] + v[uniq[:, 1]]
+        mid /= np.linalg.norm(mid, axis=1)[:, None]
+        m = len(v) + inv.reshape(3, -1)  # midpoints of edges 01, 12, 20 of each face
+        a, b, c = f[:, 0], f[:, 1], f[:, 2]
+        f = np.concatenate([np.stack([a, m[0], m[2]], 1), np.stack([b, m[1], m[0]], 1),
+                            np.stack([c, m[2], m[1]], 1), m.T])  # fmt: skip
+        v = np.concatenate([v, mid])
+    return v, f
+
+
 def _unit_hull(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
     """An icosphere scaled so its faces lie outside the unit sphere (insphere radius 1)."""
-    ico = trimesh.creation.icosphere(subdivisions=subdivisions)
-    v, f = np.asarray(ico.vertices, dtype=np.float64), np.asarray(ico.faces, dtype=np.int64)
+    v, f = icosphere(subdivisions)
     tri = v[f]
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]

@@ -16,7 +16,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import trimesh
 
 from ..scene import Mesh, MeshTransform, Scene, SceneError, Triangles
 
@@ -125,7 +124,9 @@ def _apply(
     return v, n
 
 
-def _read(path: Path, where: str) -> trimesh.Trimesh:
+def _read(path: Path, where: str) -> Any:
+    import trimesh  # here, not at the top: ~0.1 s that scenes without mesh files never pay
+
     if not path.is_file():
         raise SceneError.at(where, f"mesh file not found: {path}")
     try:
@@ -347,19 +348,19 @@ def _mtl_files(text: str, folder: Path) -> list[Path]:
     return found
 
 
-class _MtlResolver(trimesh.resolvers.FilePathResolver):
+def _mtl_resolver(obj_path: Path, mtl: bytes) -> Any:
     """trimesh's file resolver, except that the MTL trimesh asks for (it reads the text after the
     first ``mtllib`` as one file name) is all the OBJ's MTL files, concatenated: trimesh then
     knows every material :func:`obj_materials` knows, from any ``mtllib`` line or file."""
+    import trimesh
 
-    def __init__(self, obj_path: Path, mtl: bytes) -> None:
-        super().__init__(str(obj_path))
-        self._mtl = mtl
+    class MtlResolver(trimesh.resolvers.FilePathResolver):
+        def get(self, name: str) -> bytes:
+            if any(token.endswith(".mtl") for token in str(name).lower().split()):
+                return mtl
+            return super().get(name)
 
-    def get(self, name: str) -> bytes:
-        if any(token.endswith(".mtl") for token in str(name).lower().split()):
-            return self._mtl
-        return super().get(name)
+    return MtlResolver(str(obj_path))
 
 
 def _mtl_bytes(files: list[Path]) -> bytes:
@@ -430,7 +431,9 @@ def load_obj_with_materials(
     where = f"{loc}.path" if loc else "mesh"
     text = _obj_text(path, where)
     known = obj_materials(path)
-    resolver = _MtlResolver(path, _mtl_bytes(_mtl_files(text, path.parent)))
+    import trimesh
+
+    resolver = _mtl_resolver(path, _mtl_bytes(_mtl_files(text, path.parent)))
     try:
         loaded = trimesh.load(
             str(path), force="scene", process=False, group_material=True, resolver=resolver
@@ -438,7 +441,7 @@ def load_obj_with_materials(
         parts = loaded.dump() if isinstance(loaded, trimesh.Scene) else [loaded]
     except Exception as exc:  # trimesh raises many kinds of errors for bad files
         raise SceneError.at(where, f"cannot read mesh file {path}: {exc}") from exc
-    groups: dict[str, list[trimesh.Trimesh]] = {}
+    groups: dict[str, list[Any]] = {}
     for part in parts:
         if not isinstance(part, trimesh.Trimesh) or len(part.faces) == 0:
             continue
