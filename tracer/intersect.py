@@ -66,6 +66,11 @@ class Geometry:
     flat_nbr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     flat_corners: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 3)))
     flat_face: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # per flat_nbr entry: the partner's box, padded
+    flat_lo: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    flat_hi: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    flat_ulo: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # per polygon: the
+    flat_uhi: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # union of those
     counters: Counters = field(default_factory=Counters)
     record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
@@ -180,20 +185,25 @@ class Geometry:
             t_lo[sel] = np.maximum(0.0, -b + np.sqrt(np.maximum(b * b - c, 0.0)))
         return t_lo
 
-    def _partners(self, rows: np.ndarray, g: np.ndarray):
-        """(rows, ids): each ray beside every coplanar partner of the hull primitive g it passed.
+    def _partners(self, rows: np.ndarray, g: np.ndarray, at: np.ndarray):
+        """(rows, ids): each ray beside every coplanar partner of the hull primitive g it passed
+        at the point `at` whose (padded) box holds that point.
 
         A non-convex polygon's hull is its flat bounding rectangle. A ray that crosses it and
         misses the polygon restarts a step past it, which would also step past any surface in
         the same plane (a tie Embree may break either way): a hole. Its partners are tested
-        instead, exactly."""
+        instead, exactly; one whose box does not hold the crossing point cannot be hit there."""
         k = g - (self.n_spheres + self.n_cones)
-        sel = k >= 0
-        rows, k = rows[sel], k[sel]
+        sel = np.flatnonzero(k >= 0)
+        k, at = k[sel], at[sel]
+        near = ((at >= self.flat_ulo[k]) & (at <= self.flat_uhi[k])).all(axis=1)  # any partner?
+        rows, k, at = rows[sel[near]], k[near], at[near]
         cnt = self.flat_start[k + 1] - self.flat_start[k]
         r = np.repeat(rows, cnt)
-        first = np.repeat(self.flat_start[k] - np.cumsum(cnt) + cnt, cnt)
-        return r, self.flat_nbr[first + np.arange(r.size)]
+        e = np.repeat(self.flat_start[k] - np.cumsum(cnt) + cnt, cnt) + np.arange(r.size)
+        pt = np.repeat(at, cnt, axis=0)
+        inside = ((pt >= self.flat_lo[e]) & (pt <= self.flat_hi[e])).all(axis=1)
+        return r[inside], self.flat_nbr[e[inside]]
 
     def _test_any(self, p: np.ndarray, o: np.ndarray, d: np.ndarray):
         """(t, u, v) of rays against ids p: analytic (< A) or coplanar triangles (A + j)."""
@@ -207,11 +217,25 @@ class Geometry:
             t[m], u[m], v[m] = triangle.intersect(self.flat_corners[p[m] - a], o[m], d[m])
         return t, u, v
 
-    def _take_partners(self, h: Hits, o: np.ndarray, d: np.ndarray, rows, g) -> None:
-        r, p = self._partners(rows, g)
+    def _test_hulls(self, rows, g, o, d, t_face):
+        """Exact t of each row's hull primitive g (met at t_face) and, where g is a polygon with
+        coplanar partners near that point, of the partners, in one batch: (t (n,), None or
+        (partner rows r (local), ids p, t_p, u_p, v_p))."""
+        n = len(rows)
+        orow, drow = take(o, rows), take(d, rows)
+        if not self.flat_nbr.size:
+            return self.test(g, orow, drow), None
+        r, p = self._partners(np.arange(n), g, orow + t_face[:, None] * drow)
         if r.size == 0:
-            return
-        t, u, v = self._test_any(p, take(o, r), take(d, r))
+            return self.test(g, orow, drow), None
+        t, u, v = self._test_any(np.concatenate([g, p]), np.concatenate([orow, take(orow, r)]),
+                                 np.concatenate([drow, take(drow, r)]))  # fmt: skip
+        return t[:n], (r, p, t[n:], u[n:], v[n:])
+
+    def _take_partners(self, h: Hits, rows, part) -> None:
+        """Keep partner hits (from _test_hulls) that beat each row's current best."""
+        r, p, t, u, v = part
+        r = rows[r]
         order = np.lexsort((t, r))
         r, p, t, u, v = r[order], p[order], t[order], u[order], v[order]
         first = np.ones(r.size, bool)
@@ -292,9 +316,11 @@ class Geometry:
                 h.v[r] = ve
                 rows, t_lo, tf, face, last, scale = keep(~exact, rows, t_lo, tf, face, last, scale)
             g = self.hull_owner[face - n_exact]
-            took = self._take(h, rows, g, self.test(g, take(o, rows), take(d, rows)))
-            if self.flat_nbr.size:
-                self._take_partners(h, o, d, rows[~took], g[~took])
+            t_face = t_lo + tf
+            t, part = self._test_hulls(rows, g, o, d, t_face)
+            took = self._take(h, rows, g, t)
+            if part is not None:
+                self._take_partners(h, rows, part)
             t_lo = t_lo + tf + RESTART * scale * np.where(face == last, 64, 1)
             # an isolated hull holds no other surface: its primitive's hit is final
             more = ~(took & self.isolated[g]) & (t_lo < h.t[rows])
@@ -359,12 +385,12 @@ class Geometry:
                 hull, rows, t_lo, tf, face, last, scale, orow, drow, dr
             )
             g = self.hull_owner[face - n_exact]
-            inside = self.test(g, orow, drow) < dr
-            if self.flat_nbr.size:
-                r, p = self._partners(rows[~inside], g[~inside])
-                if r.size:
-                    blocked[r[self._test_any(p, take(o, r), take(d, r))[0] < dist[r]]] = True
-                    inside |= blocked[rows]
+            t_face = t_lo + tf
+            t, part = self._test_hulls(rows, g, o, d, t_face)
+            inside = t < dr
+            if part is not None:
+                r, _, t_p = part[:3]
+                inside[r[t_p < dr[r]]] = True
             blocked[rows[inside]] = True
             t_lo = t_lo + tf + RESTART * scale * np.where(face == last, 64, 1)
             rows, t_lo, last = keep(~inside & (t_lo < dr), rows, t_lo, face)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .accel import EmbreeMesh, ball_triangle_pairs, csr, neighbour_table, overlap_pairs
+from .accel import RESTART, EmbreeMesh, ball_triangle_pairs, csr, neighbour_table, overlap_pairs
 from .camera import Camera
 from .geometry import cone as cone_geo
 from .geometry import proxies
@@ -370,10 +370,19 @@ class World:
         faces, slot = np.unique(tt, return_inverse=True)
         geo.flat_face = faces.astype(np.int64)
         geo.flat_corners = corners[faces]
-        geo.flat_start, geo.flat_nbr = csr(
-            np.concatenate([pb, pi]).astype(np.int64),
-            np.concatenate([geo.n_analytic + slot, a0 + pj]).astype(np.int64), k,
-        )  # fmt: skip
+        rows = np.concatenate([pb, pi]).astype(np.int64)
+        cols = np.concatenate([geo.n_analytic + slot, a0 + pj]).astype(np.int64)
+        # each entry's box: the triangle's or the polygon rectangle's, padded by the tolerance
+        # and the restart step, so a crossing point it may hold is never cut
+        lo = np.concatenate([corners[tt].min(axis=1), rect[pj].min(axis=1)])
+        hi = np.concatenate([corners[tt].max(axis=1), rect[pj].max(axis=1)])
+        pad = (tol[rows] + 64 * RESTART * np.maximum(1.0, np.abs(lo).max(axis=1)))[:, None]
+        order = np.lexsort((cols, rows))  # csr's order
+        geo.flat_start, geo.flat_nbr = csr(rows, cols, k)
+        geo.flat_lo, geo.flat_hi = (lo - pad)[order], (hi + pad)[order]
+        geo.flat_ulo, geo.flat_uhi = np.full((k, 3), np.inf), np.full((k, 3), -np.inf)
+        np.minimum.at(geo.flat_ulo, rows, lo - pad)
+        np.maximum.at(geo.flat_uhi, rows, hi + pad)
 
     # -- surfaces -----------------------------------------------------------------------------
     def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:
