@@ -399,3 +399,26 @@ def test_reconciler_restores_a_lost_tile_stream(redis_server, queue, tmp_path):
         wait_all_committed(queue, job, 15, diag)
         assert_exactly_once(queue, [job], diag=diag)
         assert_identical(finish(queue, job), reference(LIGHT, 16))
+
+
+def test_the_last_commit_and_a_submit_wake_their_waiters(queue):
+    """The assembler blocks on rf:assemble:wake and idle workers on rf:events instead of
+    polling: the job's last commit pushes it there (one push, not one per tile), wait_assemble
+    takes the push and clears the list, and a submit is a farm event after the id a worker
+    last saw. No worker process: tiles are taken and committed here, as a worker would."""
+    seen = queue.last_event_id()
+    job = submit(queue, SMALL, 16)
+    assert queue.wait_farm_event(seen, 0.05) != seen  # the submit's "queued" event
+    assert queue.wait_assemble(0.01) is False  # nothing complete yet
+    n = len(tile_rects(48, 36, 16))
+    for k in range(n):
+        tile = queue.take_new("w1", [job])
+        assert tile is not None
+        h, w = tile.y1 - tile.y0, tile.x1 - tile.x0
+        assert queue.commit(tile, "w1", bytes(12 * h * w), 0, 0.0) == "committed"
+        assert queue.r.llen("rf:assemble:wake") == (1 if k == n - 1 else 0)
+    assert queue.to_assemble() == [job]
+    assert queue.wait_assemble(0.01) is True
+    assert queue.r.llen("rf:assemble:wake") == 0
+    assert queue.reconcile(job) == 0  # already in rf:assemble: no second push
+    assert queue.r.llen("rf:assemble:wake") == 0

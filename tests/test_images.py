@@ -95,3 +95,24 @@ def test_same_image_at_any_scale(doc, image, scale, shift):
     d = np.abs(img - image).max(axis=2)
     assert (d > 1e-5).sum() <= 2, np.argwhere(d > 1e-5)
     assert d.mean() < 1e-6
+
+
+def test_srgb8_tables_give_the_definitions_codes():
+    """linear_to_srgb8's float32 tables against the definition (clamp, sRGB-encode in float64,
+    round): every 251st float32 bit pattern in [0, 1], every threshold and its float32
+    neighbours, and values outside [0, 1]. (All 1.07e9 float32 values in [0, 1] agreed when
+    the tables were written; this samples them in ~1 s.)"""
+    from tracer.imageio import _srgb8_exact, _srgb8_tables, linear_to_srgb8
+
+    thr32 = _srgb8_tables()[0][1:256]
+    x = np.concatenate([
+        np.arange(0, 0x3F800001, 251, dtype=np.uint32).view(np.float32),
+        thr32, np.nextafter(thr32, np.float32(-1)), np.nextafter(thr32, np.float32(2)),
+        np.float32([-1e30, -0.5, -0.0, 0.0, 1.0, 1.5, 3e38, np.inf, -np.inf]),
+    ])  # fmt: skip
+    np.testing.assert_array_equal(linear_to_srgb8(x), _srgb8_exact(x).astype(np.uint8))
+    codes = linear_to_srgb8(thr32)
+    np.testing.assert_array_equal(codes, np.arange(1, 256))  # each threshold starts its code
+    assert linear_to_srgb8(np.float32([np.nan]))[0] == 0
+    img = np.float32([[[0.0, 0.5, 1.0]]])
+    np.testing.assert_array_equal(linear_to_srgb8(img), linear_to_srgb8(img.astype(np.float64)))

@@ -9,11 +9,54 @@ import numpy as np
 import OpenImageIO as oiio
 
 
-def linear_to_srgb8(rgb: np.ndarray) -> np.ndarray:
-    """Clamp to [0, 1], sRGB-encode, round to 8 bits."""
-    x = np.clip(rgb.astype(np.float64), 0.0, 1.0)
+def _srgb8_exact(x: np.ndarray) -> np.ndarray:
+    """The definition: clamp to [0, 1], sRGB-encode in float64, round to 8 bits (float)."""
+    x = np.clip(np.asarray(x, np.float64), 0.0, 1.0)
     s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
-    return np.round(s * 255.0).astype(np.uint8)
+    return np.round(s * 255.0)
+
+
+def _srgb8_tables() -> tuple[np.ndarray, np.ndarray]:
+    """The definition is a step function of x: 255 thresholds (the least float64 with each
+    code k = 1..255, by bisection on the bit patterns, 64 steps) say it all. For float32 input:
+    thr32[k] = the least float32 >= threshold k (thr32[0] = -1, thr32[256] = inf), and a code
+    per bucket of 4,096 float32 patterns (its first value's code); a bucket holds at most one
+    threshold (they are >= 3e-4 apart in x, a bucket at most 2.4e-4 wide)."""
+    k = np.arange(1, 256)
+    lo = np.zeros(255, np.int64)
+    hi = np.full(255, np.float64(1.0).view(np.int64))
+    for _ in range(64):
+        mid = (lo + hi) // 2
+        ge = _srgb8_exact(mid.view(np.float64)) >= k
+        hi, lo = np.where(ge, mid, hi), np.where(ge, lo, mid)
+    t64 = hi.view(np.float64)
+    t32 = t64.astype(np.float32)
+    t32 = np.where(t32.astype(np.float64) < t64, np.nextafter(t32, np.float32(2)), t32)
+    thr32 = np.concatenate([[-1.0], t32, [np.inf]]).astype(np.float32)
+    first = (np.arange((0x3F800000 >> 12) + 1, dtype=np.uint32) << 12).view(np.float32)
+    bucket = np.searchsorted(t32, first, side="right").astype(np.uint8)
+    return thr32, bucket
+
+
+_SRGB8: tuple[np.ndarray, np.ndarray] | None = None
+
+
+def linear_to_srgb8(rgb: np.ndarray) -> np.ndarray:
+    """Clamp to [0, 1], sRGB-encode, round to 8 bits; NaN gives 0.
+
+    float32 input (every image here) goes through exact tables instead of np.power: 1280x1024
+    in ~30 ms instead of ~260 ms, the same codes (tests/test_images.py checks them)."""
+    global _SRGB8
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.float32:
+        return np.nan_to_num(_srgb8_exact(rgb), nan=0.0).astype(np.uint8)
+    if _SRGB8 is None:
+        _SRGB8 = _srgb8_tables()
+    thr32, bucket = _SRGB8
+    x = np.clip(np.nan_to_num(rgb, nan=0.0), 0.0, 1.0)
+    code = bucket[(x.view(np.uint32) & 0x7FFFFFFF) >> 12]  # (the mask: -0.0)
+    code += x >= thr32[code.astype(np.intp) + 1]
+    return code
 
 
 def write_image(path: str | Path, rgb: np.ndarray, metadata: dict | None = None) -> None:

@@ -50,6 +50,7 @@ class Worker:
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._last_reclaim = 0.0
+        self._last_event = "$"  # farm events seen (rf:events); "$": only those after we start
 
     # -- life cycle ------------------------------------------------------------------------------
     def stop(self, *_args) -> None:
@@ -70,8 +71,9 @@ class Worker:
             while not self._stop.is_set():
                 try:
                     tile = self.next_tile()
-                    if tile is None:
-                        self._stop.wait(self.cfg.poll_s)
+                    if tile is None:  # idle: a farm event (a job queued) ends the wait early
+                        self._last_event = self.q.wait_farm_event(self._last_event,
+                                                                  self.cfg.poll_s)  # fmt: skip
                         continue
                     self.process(tile)
                 except redis.ConnectionError:  # Redis restarting: leases outlive a short outage

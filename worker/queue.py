@@ -16,6 +16,8 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
                                    written once per content hash (SET NX), shared by jobs
     rf:assemble            SET     jobs whose tiles are all committed, for the assembler
+    rf:assemble:wake       LIST    job ids pushed (capped at 100) when a job joins rf:assemble:
+                                   the assembler blocks on it (BLPOP) instead of polling
     rf:dead                STREAM  dead letters: job, tile, deliveries, consumer, error
     rf:events              STREAM  farm-wide events (job status changes), capped ~10,000
     rf:workers             ZSET    worker id → last heartbeat (epoch ms)
@@ -99,6 +101,7 @@ def k_alive(worker: str) -> str:
 
 
 K_JOBS, K_ACTIVE, K_ASSEMBLE, K_DEAD = "rf:jobs", "rf:active", "rf:assemble", "rf:dead"
+K_WAKE = "rf:assemble:wake"
 K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
 
 
@@ -122,7 +125,7 @@ local function status_event(job_key, events, farm_events, job, status, now, err)
 end
 """
 
-# KEYS: job, done, pixels, tiles, events, farm events, stats, assemble, active
+# KEYS: job, done, pixels, tiles, events, farm events, stats, assemble, active, wake
 # ARGV: job, rev, tile, entry, consumer, pixels, rays, seconds, rect, now, bucket
 _COMMIT = (
     _LIB
@@ -154,6 +157,8 @@ redis.call('XADD', KEYS[5], 'MAXLEN', '~', 10000, '*', 'type', 'tile', 'tile', A
 if done >= tonumber(redis.call('HGET', KEYS[1], 'tiles_total')) then
   redis.call('SADD', KEYS[8], ARGV[1])
   redis.call('ZREM', KEYS[9], ARGV[1])
+  redis.call('LPUSH', KEYS[10], ARGV[1])
+  redis.call('LTRIM', KEYS[10], 0, 99)
 end
 return 'committed'
 """
@@ -195,7 +200,7 @@ return ARGV[2]
 """
 )
 
-# KEYS: job, done, tiles, assemble  ARGV: job
+# KEYS: job, done, tiles, assemble, wake  ARGV: job
 # Re-queues tiles that are neither committed nor in the stream (e.g. lost with Redis's last
 # second of AOF), and hands complete jobs to the assembler. Returns the number re-queued.
 _RECONCILE = """
@@ -228,7 +233,10 @@ for t = 0, total - 1 do
     added = added + 1
   end
 end
-if done >= total then redis.call('SADD', KEYS[4], ARGV[1]) end
+if done >= total and redis.call('SADD', KEYS[4], ARGV[1]) == 1 then
+  redis.call('LPUSH', KEYS[5], ARGV[1])
+  redis.call('LTRIM', KEYS[5], 0, 99)
+end
 return added
 """
 
@@ -488,6 +496,7 @@ class Queue:
                     K_STATS,
                     K_ASSEMBLE,
                     K_ACTIVE,
+                    K_WAKE,
                 ],
                 args=[
                     tile.job,
@@ -517,14 +526,31 @@ class Queue:
     # -- the service's side: reconciling and assembling -----------------------------------------
     def reconcile(self, job: str) -> int:
         """Re-queue tiles neither committed nor queued; hand complete jobs to the assembler."""
-        return int(self._reconcile(keys=[k_job(job), k_done(job), k_tiles(job), K_ASSEMBLE],
-                                   args=[job]))  # fmt: skip
+        return int(self._reconcile(keys=[k_job(job), k_done(job), k_tiles(job), K_ASSEMBLE,
+                                         K_WAKE], args=[job]))  # fmt: skip
 
     def reconcile_all(self) -> int:
         return sum(self.reconcile(j) for j in self.active_jobs(limit=10_000))
 
     def to_assemble(self) -> list[str]:
         return [_s(j) for j in self.r.smembers(K_ASSEMBLE)]
+
+    def wait_assemble(self, timeout_s: float) -> bool:
+        """Block until a job joins rf:assemble (True) or timeout_s passes (False); clears the
+        other wake-ups, since the caller then reads the whole set."""
+        woke = self.r.blpop([K_WAKE], timeout=timeout_s) is not None
+        if woke:
+            self.r.delete(K_WAKE)
+        return woke
+
+    def wait_farm_event(self, last_id: str, timeout_s: float) -> str:
+        """Block until a farm-wide event after last_id (a job queued, say) or timeout_s; returns
+        the newest event id seen. Idle workers wait here instead of sleeping."""
+        res = self.r.xread({K_EVENTS: last_id}, count=100, block=max(1, int(timeout_s * 1000)))
+        for _, entries in res or []:
+            if entries:
+                last_id = _s(entries[-1][0])
+        return last_id
 
     def tile_pixels(self, job: str) -> dict[int, bytes]:
         return {int(k): v for k, v in self.r.hgetall(k_pixels(job)).items()}
