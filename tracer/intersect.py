@@ -109,21 +109,28 @@ class Geometry:
         s, c = self.n_spheres, self.n_cones
         if s == self.n_analytic:  # spheres only: no masks
             return sphere.intersect(take(self.sph_center, g), self.sph_radius.take(g), o, d)
-        t = np.full(len(g), np.inf)
-        m = g < s
-        if s and m.any():
-            i = g[m]
-            t[m] = sphere.intersect(self.sph_center[i], self.sph_radius[i], o[m], d[m])
-        m = (g >= s) & (g < s + c)
-        if c and m.any():
-            i = g[m] - s
-            t[m] = cone.intersect(
-                self.cone_base[i], self.cone_axis[i], self.cone_height[i], self.cone_r0[i],
-                self.cone_slope[i], o[m], d[m],
+        if s + c == self.n_analytic and (g >= s).all():  # cones only
+            i = g - s
+            return cone.intersect(
+                take(self.cone_base, i), take(self.cone_axis, i), self.cone_height.take(i),
+                self.cone_r0.take(i), self.cone_slope.take(i), o, d,
             )  # fmt: skip
-        m = g >= s + c
-        if m.any():
-            t[m] = self.polys.intersect(g[m] - s - c, o[m], d[m])
+        t = np.full(len(g), np.inf)
+        m = np.flatnonzero(g < s)
+        if m.size:
+            i = g.take(m)
+            t[m] = sphere.intersect(take(self.sph_center, i), self.sph_radius.take(i),
+                                    take(o, m), take(d, m))  # fmt: skip
+        m = np.flatnonzero((g >= s) & (g < s + c))
+        if m.size:
+            i = g.take(m) - s
+            t[m] = cone.intersect(
+                take(self.cone_base, i), take(self.cone_axis, i), self.cone_height.take(i),
+                self.cone_r0.take(i), self.cone_slope.take(i), take(o, m), take(d, m),
+            )  # fmt: skip
+        m = np.flatnonzero(g >= s + c)
+        if m.size:
+            t[m] = self.polys.intersect(g.take(m) - s - c, take(o, m), take(d, m))
         return t
 
     def _planes(self, o: np.ndarray, d: np.ndarray, h: Hits) -> None:
