@@ -91,7 +91,7 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
                 "cancelled",
             ):
                 time.sleep(0.25)  # gentle: the API shares the cores with the workers
-            wall = time.perf_counter() - t0
+            wall = time.perf_counter() - t0  # as this script's 4 Hz polling saw it
             img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
             out.write_bytes(img.content)
             ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
@@ -105,6 +105,9 @@ def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> 
             calls = sum(int(v["calls"]) for v in stats.values())
             return {
                 "wall_s": wall,
+                # submit to the job's finished_at (the server's clock, this machine's): without
+                # the up-to-0.25 s the polling above adds
+                "done_s": iso(rec["finished_at"]) - t_submit,
                 "status": rec["status"],
                 "tiles": rec["tiles_total"],
                 "worker_seconds": rec["stats"]["worker_seconds"],
@@ -135,22 +138,27 @@ def main(argv: list[str] | None = None) -> int:
         scene.write_text(json.dumps(seeds_scene(args.width, args.height, args.spp)))
         local_s = local_render(scene, tmp / "local.exr", args.workers, args.tile)
         farm = farm_render(scene, tmp / "farm.exr", args.workers, args.tile, tmp / "farm")
-        a, _ = read_image(tmp / "local.exr")
+        a, meta = read_image(tmp / "local.exr")
         b, _ = read_image(tmp / "farm.exr")
         identical = bool(np.array_equal(a, b))
-    share = local_s / farm["wall_s"]
+    share = local_s / farm["done_s"]
+    local_ws = float(meta.get("rayfarm:worker_seconds", 0.0))
     print(f"seeds workload {args.width}x{args.height} spp {args.spp}, {args.tile}x{args.tile} "
           f"tiles ({farm['tiles']}), {args.workers} workers")  # fmt: skip
     print(f"  rayfarm render (local)          {local_s:8.2f} s")
-    print(f"  through the farm (submit→done)  {farm['wall_s']:8.2f} s")
+    print(f"  through the farm (submit→done)  {farm['done_s']:8.2f} s   (seen by 4 Hz polling: "
+          f"{farm['wall_s']:.2f} s)")  # fmt: skip
     print(f"  farm throughput / local         {share:8.1%}   (target >= 90%)")
+    print(f"  tile render seconds, summed     {farm['worker_seconds']:8.2f} s   (local: "
+          f"{local_ws:.2f} s)")  # fmt: skip
     print(f"  Redis commands per tile         {farm['redis_calls'] / farm['tiles']:8.1f}")
     print(f"  submit -> first tile taken      {farm['start_latency_s']:8.2f} s")
     print(f"  first -> last tile committed    {farm['render_span_s']:8.2f} s")
     print(f"  last tile -> job done (assembly){farm['assembly_s']:8.2f} s")
     print(f"  images bit-identical            {identical}")
-    res = {**vars(args), "local_s": local_s, **{f"farm_{k}": v for k, v in farm.items()},
-           "share": share, "identical": identical}  # fmt: skip
+    res = {**vars(args), "local_s": local_s, "local_worker_seconds": local_ws,
+           **{f"farm_{k}": v for k, v in farm.items()}, "share": share,
+           "identical": identical}  # fmt: skip
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(res, indent=2))
     return 0 if identical else 1

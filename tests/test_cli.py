@@ -145,3 +145,16 @@ def test_jpg_output_is_refused(scene_file, tmp_path):
     assert res.returncode != 0
     assert ".png or .exr" in res.stderr and "Traceback" not in res.stderr
     assert not out.exists()
+
+
+def test_render_picks_bigger_tiles_for_one_sample_per_pixel():
+    """The default tile edge: 128 where 64x64 tiles would hold fewer than 16,384 camera rays
+    and the image still gives every worker four tiles, else 64 (the image never depends on it:
+    tests/test_images.py)."""
+    from tracer.tiles import auto_tile_size
+
+    assert auto_tile_size(512, 512, 1, 2) == 128  # 16 tiles of 16,384 rays
+    assert auto_tile_size(512, 512, 4, 2) == 64  # 64x64x4 = 16,384 rays already
+    assert auto_tile_size(1280, 1024, 10, 2) == 64
+    assert auto_tile_size(256, 256, 1, 2) == 64  # 4 tiles of 128: too few for 2 workers
+    assert auto_tile_size(512, 512, 1, 4) == 128 and auto_tile_size(512, 512, 1, 5) == 64

@@ -41,7 +41,9 @@ def add_render_command(sub) -> None:
     r.add_argument("--spp", type=_positive, help="samples per pixel")
     r.add_argument("--max-depth", type=_nonnegative, dest="max_depth")
     r.add_argument("--workers", type=_positive, default=os.cpu_count() or 1, help="processes")
-    r.add_argument("--tile-size", type=_positive, default=64, dest="tile_size")
+    r.add_argument("--tile-size", type=_positive, dest="tile_size",
+                   help="tile edge (default: 64, or 128 at spp < 4 on images of 8+ such tiles "
+                        "per worker; the image does not depend on it)")  # fmt: skip
     r.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -49,6 +51,7 @@ def cmd_render(args) -> int:
     from .imageio import write_image
     from .parallel import render_parallel
     from .scene import SceneError, load_scene, scene_hash
+    from .tiles import auto_tile_size
 
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".exr"):
@@ -88,9 +91,12 @@ def cmd_render(args) -> int:
             bar.reset(total=total)
         bar.update(done - bar.n)
 
+    tile = args.tile_size or auto_tile_size(
+        scene.image.width, scene.image.height, scene.image.spp, args.workers
+    )
     start = time.perf_counter()
     try:
-        img, stats = render_parallel(scene, args.tile_size, args.workers, progress)
+        img, stats = render_parallel(scene, tile, args.workers, progress)
     except SceneError as err:  # mesh files are read when the scene is built
         print(f"rayfarm: invalid scene {args.scene}:\n{err}", file=sys.stderr)
         return 2

@@ -343,10 +343,11 @@ class Geometry:
         dist: np.ndarray,
         origin: np.ndarray,
         outward: np.ndarray | None = None,
-        light: int | None = None,
+        light: np.ndarray | None = None,
     ) -> np.ndarray:
         """True where anything lies on o + t·d for 0 < t < dist (shadow rays); origin and
-        outward as for closest; light: the light the segments end at (its hulls are tested)."""
+        outward as for closest; light (n,): the light each segment ends at (the hulls holding it
+        are tested up front)."""
         n = len(o)
         if self.record is not None:
             self.record.append(("occluded", o.astype(np.float32), d.astype(np.float32),
@@ -356,10 +357,11 @@ class Geometry:
             blocked |= plane.intersect(self.plane_point[j], self.plane_normal[j], o, d) < dist
         if self.n_analytic:
             r, p = self._upfront(o, origin, outward)
-            if light is not None and len(self.light_hulls[light]):
-                hulls = self.light_hulls[light]  # a segment ending inside a hull crosses no face
-                r = np.concatenate([r, np.repeat(np.arange(n), hulls.size)])
-                p = np.concatenate([p, np.tile(hulls, n)])
+            for j, hulls in enumerate(self.light_hulls if light is not None else ()):
+                if hulls.size:  # a segment ending inside a hull crosses none of its faces
+                    ends = np.flatnonzero(light == j)
+                    r = np.concatenate([r, np.repeat(ends, hulls.size)])
+                    p = np.concatenate([p, np.tile(hulls, ends.size)])
             r, p = keep(~blocked[r], r, p)
             if r.size:
                 self.counters.upfront_tests += r.size

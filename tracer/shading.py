@@ -52,28 +52,36 @@ def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
     out = (mats.ka.take(mat)[:, None] * color) * world.ambient
     lit_material = (kd > 0.0) | (ks > 0.0)
     ndv = -dot(n, d)
+    # one shadow batch for every light (one hull walk, its per-step cost shared by all lights)
+    segs = []
     for j in range(len(world.light_pos)):
         to_light = world.light_pos[j] - s.p
         with np.errstate(invalid="ignore", divide="ignore"):
             lvec = to_light / np.sqrt(dot(to_light, to_light))[:, None]
         ndl = dot(n, lvec)
         rows = np.flatnonzero(lit_material & (ndl > 0.0))
-        if rows.size == 0:
-            continue
-        lv = take(lvec, rows)
-        origin, outward = spawn(take(s.p, rows), take(s.ng, rows), lv, SPAWN_EPS)
-        # the shadow segment runs from the offset origin to the light itself
-        reach = world.light_pos[j] - origin
-        reach_d = np.sqrt(dot(reach, reach))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            aim = reach / reach_d[:, None]
-        blocked = world.geometry.occluded(
-            origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows), outward, light=j
-        )
-        stats["shadow"] += rows.size
-        vis = ~blocked
-        rows, lv = keep(vis, rows, lv)
-        nd = ndl.take(rows)
+        if rows.size:
+            segs.append((j, rows, take(lvec, rows), ndl.take(rows)))
+    if not segs:
+        return out
+    lv_all = np.concatenate([lv for _, _, lv, _ in segs])
+    rows_all = np.concatenate([rows for _, rows, _, _ in segs])
+    light = np.concatenate([np.full(rows.size, j) for j, rows, _, _ in segs])
+    origin, outward = spawn(take(s.p, rows_all), take(s.ng, rows_all), lv_all, SPAWN_EPS)
+    # the shadow segment runs from the offset origin to the light itself
+    reach = world.light_pos.take(light, axis=0) - origin
+    reach_d = np.sqrt(dot(reach, reach))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        aim = reach / reach_d[:, None]
+    blocked = world.geometry.occluded(
+        origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows_all), outward, light=light
+    )
+    stats["shadow"] += rows_all.size
+    at = 0
+    for j, rows, lv, nd in segs:  # lights in order: each pixel sums them as it always has
+        vis = ~blocked[at : at + rows.size]
+        at += rows.size
+        rows, lv, nd = keep(vis, rows, lv, nd)
         diffuse = kd.take(rows) * nd
         term = diffuse[:, None] * take(color, rows)
         ksr = ks.take(rows)
