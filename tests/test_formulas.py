@@ -384,3 +384,29 @@ def test_light_behind_the_surface_costs_no_shadow_ray(light_z, shadow_rays):
     assert stats["shadow"] == shadow_rays and stats["eye"] == MW * MH
     ambient_only = np.allclose(img, 0.2 * np.array([0.5, 0.25, 1.0]), rtol=0, atol=1e-7)
     assert ambient_only == (shadow_rays == 0)
+
+
+def test_embree_mesh_from_face_tuples_hits_like_the_int_array():
+    """EmbreeMesh hands embreex its faces as tuples (a faster copy): the same faces, so the
+    same nearest face, t, u and v as building from the (n, 3) int32 array itself."""
+    from embreex import rtcore_scene
+    from embreex.mesh_construction import TriangleMesh
+
+    from tracer.accel import Counters, EmbreeMesh, face_rows
+
+    rng = np.random.default_rng(7)
+    v = rng.random((300, 3)).astype(np.float32)
+    f = rng.integers(0, 300, (500, 3)).astype(np.int32)
+    assert face_rows(f)[17] == tuple(f[17].tolist()) and len(face_rows(f[:0])) == 0
+    o = rng.random((2000, 3)).astype(np.float32)
+    d = rng.normal(size=(2000, 3)).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    plain = rtcore_scene.EmbreeScene()
+    keep_alive = TriangleMesh(plain, v, f)
+    want = plain.run(o, d, dists=np.full(2000, 1e30, np.float32), output=1)
+    t, face, u, w = EmbreeMesh(v, f).intersect(o, d, np.full(2000, 1e30), Counters())
+    assert keep_alive is not None and (face >= 0).sum() > 100
+    np.testing.assert_array_equal(face, want["primID"])
+    np.testing.assert_array_equal(t, want["tfar"])
+    np.testing.assert_array_equal(u, want["u"])
+    np.testing.assert_array_equal(w, want["v"])

@@ -15,6 +15,7 @@ pixel must agree to ATOL.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,7 @@ from tracer.render import render_image
 from tracer.scene import SceneError, load_scene
 from tracer.world import SPAWN_EPS, World
 
+SPD = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "spd" / "nff"
 ATOL = 1e-6  # tracer vs float64 oracle where both take the same decisions (module docstring)
 
 
@@ -603,3 +605,21 @@ def test_no_acne_at_any_scale(contact_oracle, scale, shift):
     acne = np.count_nonzero(d > 1e-3) / d.size
     assert acne == 0.0, np.argwhere(d > 1e-3)[:8]
     assert np.count_nonzero(d > 1e-5) <= 2, np.argwhere(d > 1e-5)
+
+
+def test_the_image_does_not_depend_on_the_hulls(monkeypatch):
+    """Hulls only choose which primitives get the exact test, so tree_s11 (4,095 branches that
+    meet 4,095 spheres at their joints) renders the same with 6-, 8- and 12-sided cone hulls and
+    20- or 80-face sphere hulls. Where two hull faces lie within the walk's restart step, the
+    step jumped the second and the ray went on inside that hull untested: 3 of these 9,216
+    pixels changed with the cone hull before Geometry._recheck."""
+    from tracer.geometry import proxies
+
+    scene = load_scene(SPD / "tree_s11.nff").with_image(width=96, height=96, max_depth=5)
+    images = []
+    for sides, subdivisions in ((8, None), (6, 0), (12, 1)):
+        monkeypatch.setattr(proxies, "CONE_SIDES", sides)
+        monkeypatch.setattr(proxies, "SPHERE_SUBDIVISIONS", subdivisions)
+        images.append(render_image(World(scene), tile_size=32))
+    np.testing.assert_array_equal(images[1], images[0])
+    np.testing.assert_array_equal(images[2], images[0])

@@ -34,10 +34,23 @@ class Counters:
     embree_s: float = 0.0  # seconds inside Embree calls
     hull_tests: int = 0  # exact primitive tests triggered by hull hits and neighbours
     upfront_tests: int = 0  # of which: hulls that may hold the ray's origin
+    recheck_tests: int = 0  # and hulls that may hold the hit point (Geometry._recheck)
     hull_step_limit: int = 0  # rays that hit MAX_HULL_STEPS (should stay 0)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+def face_rows(faces: np.ndarray) -> np.ndarray:
+    """The faces as a 1-D object array of (i, j, k) tuples, for embreex's TriangleMesh.
+
+    TriangleMesh copies indices with ``faces[i][j]`` on an untyped array: on an (n, 3) int32
+    array each ``faces[i]`` makes a view (~1.3 us a face: 0.34 s for tree_s11's 262k hull faces);
+    on tuples it is a plain item lookup (0.24 s including this conversion). Same indices, same
+    BVH (tests/test_formulas.py compares the hits)."""
+    rows = np.empty(len(faces), dtype=object)
+    rows[:] = list(zip(*faces.T.tolist(), strict=True)) if len(faces) else []
+    return rows
 
 
 class EmbreeMesh:
@@ -47,7 +60,7 @@ class EmbreeMesh:
         self.scene = rtcore_scene.EmbreeScene()
         self.vertices = np.ascontiguousarray(vertices, dtype=np.float32)  # (nv, 3)
         self.faces = np.ascontiguousarray(faces, dtype=np.int32)  # (nf, 3)
-        self._mesh = TriangleMesh(self.scene, self.vertices, self.faces)
+        self._mesh = TriangleMesh(self.scene, self.vertices, face_rows(self.faces))
         self.n_faces = len(faces)
 
     def commit(self) -> None:

@@ -299,9 +299,10 @@ class Geometry:
         if offset:
             rows, t_lo = keep(t_lo < h.t, rows, t_lo)
         last = np.full(rows.size, -1, np.int32)
+        walked = np.zeros(n, bool)  # rays that stepped past a hull face at least once
         for step_no in range(MAX_HULL_STEPS):
             if rows.size == 0:
-                return h
+                break
             orow, drow = (take(o, rows), take(d, rows)) if step_no or offset else (o, d)
             oo = orow + t_lo[:, None] * drow if step_no or offset else o
             tf, face, u, v = self.embree.intersect(oo, drow, h.t[rows] - t_lo, self.counters)
@@ -332,8 +333,45 @@ class Geometry:
             # an isolated hull holds no other surface: its primitive's hit is final
             more = ~(took & self.isolated[g]) & (t_lo < h.t[rows])
             rows, t_lo, last = keep(more, rows, t_lo, face)
-        self.counters.hull_step_limit += rows.size
+            walked[rows] = True
+        else:
+            self.counters.hull_step_limit += rows.size
+        self._recheck(h, o, d, walked)
         return h
+
+    def _recheck(self, h: Hits, o: np.ndarray, d: np.ndarray, walked: np.ndarray) -> None:
+        """Hulls the walk may have stepped into unseen. The step past a crossed face jumps any
+        other hull face within it too (two hulls meeting there), and the ray goes on inside that
+        hull; if its best hit comes before that hull's exit face, the hull's primitive is never
+        tested (seen: 3 pixels in 9,216 of tree_s11, where branches meet). Such a hull holds
+        the hit point, so it is on the hit surface's neighbour list: for rays whose walk stepped
+        at least once, those whose ball holds the hit point are tested now. (Not for hits on
+        planes and non-convex polygons, which have no list.)"""
+        a, s = self.n_analytic, self.n_spheres
+        kind = h.kind
+        rows = np.flatnonzero(walked & ((kind == TRIANGLE) | (kind == SPHERE) | (kind == CONE)))
+        if rows.size == 0:
+            return
+        k, i = kind.take(rows), h.idx.take(rows)
+        own = np.where(k == TRIANGLE, a + i, np.where(k == CONE, s + i, i))
+        cnt = self.nbr_start[own + 1] - self.nbr_start[own]
+        r = np.repeat(rows, cnt)
+        first = np.repeat(self.nbr_start[own] - np.cumsum(cnt) + cnt, cnt)
+        p = self.nbr[first + np.arange(r.size)]
+        r, p = keep(p != np.repeat(own, cnt), r, p)
+        if r.size == 0:
+            return
+        w = take(o, r) + h.t.take(r)[:, None] * take(d, r) - take(self.ball_c, p)
+        r, p = keep(dot(w, w) <= self.ball_r.take(p) ** 2, r, p)
+        if r.size == 0:
+            return
+        self.counters.recheck_tests += r.size
+        t = self.test(p, take(o, r), take(d, r))
+        order = np.lexsort((t, r))
+        r, p, t = r[order], p[order], t[order]
+        first = np.ones(r.size, bool)
+        first[1:] = r[1:] != r[:-1]
+        self._take(h, *keep(first, r, p, t))
 
     # -- occlusion ---------------------------------------------------------------------------
     def occluded(
