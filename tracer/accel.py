@@ -219,6 +219,15 @@ def ball_triangle_pairs(
     return np.concatenate(balls), np.concatenate(tris)
 
 
+def csr_entries(start: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k, e): for each keys[k] every entry index e of its CSR row (start, as csr returns),
+    k repeated once per entry."""
+    cnt = start[keys + 1] - start[keys]
+    k = np.repeat(np.arange(len(keys)), cnt)
+    e = np.repeat(start[keys] - np.cumsum(cnt) + cnt, cnt) + np.arange(k.size)
+    return k, e
+
+
 def csr(rows: np.ndarray, cols: np.ndarray, n_rows: int) -> tuple[np.ndarray, np.ndarray]:
     """(start (n_rows + 1,), cols sorted by row) for the pairs (rows, cols)."""
     order = np.lexsort((cols, rows))

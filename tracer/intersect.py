@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .accel import MAX_HULL_STEPS, RESTART, Counters, EmbreeMesh
+from .accel import MAX_HULL_STEPS, RESTART, Counters, EmbreeMesh, csr_entries
 from .geometry import cone, plane, sphere, triangle
 from .geometry.polygon import Polygons
 from .vec import dot, keep, max_abs, take
@@ -158,10 +158,8 @@ class Geometry:
         primitive is convex seen from outside (sphere, the solid of a frustum) or flat."""
         rows = np.flatnonzero(origin >= 0)
         g = origin[rows]
-        cnt = self.nbr_start[g + 1] - self.nbr_start[g]
-        r = np.repeat(rows, cnt)
-        first = np.repeat(self.nbr_start[g] - np.cumsum(cnt) + cnt, cnt)
-        p = self.nbr[first + np.arange(r.size)]
+        k, e = csr_entries(self.nbr_start, g)
+        r, p = rows.take(k), self.nbr.take(e)
         if outward is not None:
             keep = ~(outward[r] & (p == origin[r]))
             r, p = r[keep], p[keep]
@@ -205,10 +203,8 @@ class Geometry:
         k, at = k[sel], at[sel]
         near = ((at >= self.flat_ulo[k]) & (at <= self.flat_uhi[k])).all(axis=1)  # any partner?
         rows, k, at = rows[sel[near]], k[near], at[near]
-        cnt = self.flat_start[k + 1] - self.flat_start[k]
-        r = np.repeat(rows, cnt)
-        e = np.repeat(self.flat_start[k] - np.cumsum(cnt) + cnt, cnt) + np.arange(r.size)
-        pt = np.repeat(at, cnt, axis=0)
+        j, e = csr_entries(self.flat_start, k)
+        r, pt = rows.take(j), take(at, j)
         inside = ((pt >= self.flat_lo[e]) & (pt <= self.flat_hi[e])).all(axis=1)
         return r[inside], self.flat_nbr[e[inside]]
 
@@ -354,11 +350,9 @@ class Geometry:
             return
         k, i = kind.take(rows), h.idx.take(rows)
         own = np.where(k == TRIANGLE, a + i, np.where(k == CONE, s + i, i))
-        cnt = self.nbr_start[own + 1] - self.nbr_start[own]
-        r = np.repeat(rows, cnt)
-        first = np.repeat(self.nbr_start[own] - np.cumsum(cnt) + cnt, cnt)
-        p = self.nbr[first + np.arange(r.size)]
-        r, p = keep(p != np.repeat(own, cnt), r, p)
+        j, e = csr_entries(self.nbr_start, own)
+        r, p = rows.take(j), self.nbr.take(e)
+        r, p = keep(p != own.take(j), r, p)
         if r.size == 0:
             return
         w = take(o, r) + h.t.take(r)[:, None] * take(d, r) - take(self.ball_c, p)
