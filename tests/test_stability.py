@@ -607,6 +607,7 @@ def test_no_acne_at_any_scale(contact_oracle, scale, shift):
     assert np.count_nonzero(d > 1e-5) <= 2, np.argwhere(d > 1e-5)
 
 
+@pytest.mark.skipif(not SPD.is_dir(), reason=f"no SPD scenes at {SPD}")
 def test_the_image_does_not_depend_on_the_hulls(monkeypatch):
     """Hulls only choose which primitives get the exact test, so tree_s11 (4,095 branches that
     meet 4,095 spheres at their joints) renders the same with 6-, 8- and 12-sided cone hulls and
