@@ -36,6 +36,15 @@ class Job(BaseModel):
     scene: str = Field(description="the scene's content hash")
 
 
+class JobTiles(BaseModel):
+    tiles_total: int
+    done: list[int] = Field(description="indices of the committed tiles, ascending")
+    replay_from: str = Field(
+        description="an event id ~10 s before the newest event: open /jobs/{id}/events with "
+        "?last_event_id= this to get every later tile (and the last seconds again, for rates)"
+    )
+
+
 class CurrentTile(BaseModel):
     job: str
     tile: int

@@ -576,7 +576,7 @@ def test_bad_upload_is_refused_and_nothing_is_queued(api, queue, case):
 
 # -- the rest ----------------------------------------------------------------------------------
 def test_unknown_job_is_404_with_a_message(api):
-    for path in ("", "/image", "/preview.png", "/events"):
+    for path in ("", "/image", "/preview.png", "/events", "/tiles"):
         r = api.get(f"/api/v1/jobs/0123456789ab{path}")
         assert r.status_code == 404 and "0123456789ab" in r.json()["detail"]
 
@@ -609,7 +609,8 @@ def test_docs_dashboard_and_openapi(api):
     paths = api.get("/openapi.json").json()["paths"]
     for path in ("/api/v1/jobs", "/api/v1/jobs/{job_id}", "/api/v1/jobs/{job_id}/image",
                  "/api/v1/jobs/{job_id}/preview.png", "/api/v1/jobs/{job_id}/events",
-                 "/api/v1/jobs/{job_id}/cancel", "/api/v1/workers", "/api/v1/events",
+                 "/api/v1/jobs/{job_id}/cancel", "/api/v1/jobs/{job_id}/tiles",
+                 "/api/v1/workers", "/api/v1/events",
                  "/healthz", "/metrics"):  # fmt: skip
         assert path in paths
     page = api.get("/")
@@ -618,7 +619,7 @@ def test_docs_dashboard_and_openapi(api):
     js = api.get("/dashboard/app.js")
     assert js.status_code == 200 and js.headers["content-type"].startswith("text/javascript")
     sse = api.get("/dashboard/api.js")
-    assert sse.status_code == 200 and "new EventSource(API + this.path)" in sse.text
+    assert sse.status_code == 200 and "new EventSource(url)" in sse.text
 
 
 def test_healthz_is_503_without_redis(tmp_path):
@@ -656,3 +657,36 @@ def test_nff_upload_renders(api, start_worker):
     assert wait_status(api, job["id"])["status"] == "done"
     exr = api.get(f"/api/v1/jobs/{job['id']}/image", params={"format": "exr"})
     assert exr.status_code == 200
+
+
+def test_tiles_snapshot_then_events_from_replay_from(api, farm, queue):
+    """GET /jobs/{id}/tiles lists the committed tiles however long ago their events were
+    trimmed from the capped stream, and ?last_event_id= (what the dashboard sends on a new
+    connection, where no browser sends Last-Event-ID) starts the stream after that id. Tiles
+    are taken and committed here, as a worker would."""
+    server, _ = farm
+    job = submit(api, feature_scene(32, 32), tile_size=16)  # 4 tiles
+    empty = api.get(f"/api/v1/jobs/{job['id']}/tiles").json()
+    assert empty["tiles_total"] == 4 and empty["done"] == []
+    for _ in range(2):
+        tile = queue.take_new("w1", [job["id"]])
+        h, w = tile.y1 - tile.y0, tile.x1 - tile.x0
+        assert queue.commit(tile, "w1", bytes(12 * h * w), 1, 0.01) == "committed"
+    first_two = sorted(queue.committed_tiles(job["id"]))
+    queue.r.xtrim(f"rf:job:{job['id']}:events", maxlen=0)  # as the cap does on a huge job
+    snap = api.get(f"/api/v1/jobs/{job['id']}/tiles").json()
+    assert snap["done"] == first_two and snap["replay_from"] == "0-0"
+    tile = queue.take_new("w1", [job["id"]])
+    assert queue.commit(tile, "w1", bytes(12 * 16 * 16), 1, 0.01) == "committed"
+    events = read_sse(server.url, f"/api/v1/jobs/{job['id']}/events", max_events=1)
+    assert [(e, d["tile"]) for _, e, d in events] == [("tile", tile.tile)]
+    since = events[0][0]
+    last = queue.take_new("w1", [job["id"]])
+    assert queue.commit(last, "w1", bytes(12 * 16 * 16), 1, 0.01) == "committed"
+    later = read_sse(server.url, f"/api/v1/jobs/{job['id']}/events?last_event_id={since}")
+    assert [d["tile"] for _, e, d in later if e == "tile"] == [last.tile]
+    snap = api.get(f"/api/v1/jobs/{job['id']}/tiles").json()
+    assert snap["done"] == [0, 1, 2, 3]
+    tile_ms = int(next(i for i, e, _ in reversed(later) if e == "tile").split("-")[0])
+    replay_ms = int(snap["replay_from"].split("-")[0])  # 10 s before the newest event
+    assert tile_ms - 10_000 <= replay_ms <= tile_ms - 9_000, (tile_ms, snap["replay_from"])

@@ -332,6 +332,31 @@ def test_a_thousand_tile_job_does_not_freeze_the_page(page, api_server, api, que
     assert nodes < 400, f"{nodes} DOM elements: the tile grid must not be DOM nodes"
 
 
+def test_the_grid_comes_from_the_tile_list_not_the_capped_event_replay(page, api_server, api,
+                                                                        queue):  # fmt: skip
+    """A job whose early tile events are gone from the capped events stream (trimmed here, as
+    ~10,000 later events would): opened now, its grid still shows every committed tile (from
+    GET /jobs/{id}/tiles), then the tiles that follow, each once."""
+    job = submit(api, feature_scene(64, 48, max_depth=1), tile_size=8, name="trimmed")
+    total = job["tiles_total"]  # 48
+
+    def commit(n: int) -> None:
+        for _ in range(n):
+            tile = queue.take_new("early", [job["id"]])
+            (x0, y0, x1, y1) = tile.rect
+            px = np.full((y1 - y0, x1 - x0, 3), 0.5, "<f4")
+            assert queue.commit(tile, "early", px.tobytes(), 64, 0.001) == "committed"
+
+    commit(30)
+    queue.r.xtrim(f"rf:job:{job['id']}:events", maxlen=0)
+    open_dashboard(page, api_server, f"#job/{job['id']}")
+    wait_canvas(page, "d.tilesDone === '30'")
+    commit(total - 30)
+    wait_canvas(page, f"d.tilesDone === '{total}'")
+    expect(page.locator("#job-view")).to_have_attribute("data-status", "done", timeout=30_000)
+    assert dataset(page, "duplicates") == "0"
+
+
 def test_reconnects_after_the_api_restarts(page, api_server, api, workers, queue, tmp_path):
     """The API goes away mid-job: the page says reconnecting…, and when the API is back its
     streams resume where they were (Last-Event-ID), so every tile is counted exactly once and the

@@ -282,7 +282,9 @@ def test_cancel_mid_job(redis_server, queue, tmp_path):
             proc, tile = held
             mine = [p["message_id"] for p in pending(queue, a) if p["consumer"] == proc.consumer]
             found = queue.r.xrange(k_tiles(a), mine[0], mine[0]) if mine else []
-            return (proc, tile, mine[0], found[0][1]) if found else None
+            if not found or Tile.from_entry(mine[0], found[0][1]).tile != tile:  # it moved on
+                return None
+            return proc, tile, mine[0], found[0][1]
 
         proc, tile, entry, fields = wait_for(
             in_flight, JOB_TIMEOUT, "job a half way, a tile in flight", diag

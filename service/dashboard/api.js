@@ -46,18 +46,20 @@ export async function api(path, options = {}) {
  * right after the last event seen.
  */
 export class Stream {
-  constructor(path, handlers, onState = () => {}, stillThere = async () => true) {
+  constructor(path, handlers, onState = () => {}, stillThere = async () => true, after = "") {
     this.path = path;
     this.handlers = handlers; // {eventName: (data, id) => void}
     this.onState = onState;
     this.stillThere = stillThere; // false: stop trying (the job was deleted, say)
     this.closed = false;
     this.backoff = 1000;
+    this.lastId = after; // resume point: a new EventSource sends no Last-Event-ID, so ?last_event_id=
     this.open();
   }
 
   open() {
-    const es = (this.es = new EventSource(API + this.path));
+    const url = API + this.path + (this.lastId ? `?last_event_id=${encodeURIComponent(this.lastId)}` : "");
+    const es = (this.es = new EventSource(url));
     es.onopen = () => { this.backoff = 1000; this.onState("live"); };
     es.onerror = () => {
       if (this.closed) return;
@@ -72,7 +74,10 @@ export class Stream {
       }
     };
     for (const [name, fn] of Object.entries(this.handlers)) {
-      es.addEventListener(name, (ev) => fn(JSON.parse(ev.data), ev.lastEventId));
+      es.addEventListener(name, (ev) => {
+        if (ev.lastEventId) this.lastId = ev.lastEventId;
+        fn(JSON.parse(ev.data), ev.lastEventId);
+      });
     }
   }
 

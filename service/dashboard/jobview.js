@@ -61,16 +61,26 @@ export class JobView {
     this.job = job;
     this.fetchedAt = serverNow();
     this.tiles.reset(job);
-    // From the first event: the replay fills in the tiles done so far. A dropped connection
-    // resumes after the last event seen (Last-Event-ID), so no tile comes twice.
+    // The tiles done so far come from /tiles (the events stream keeps only the last ~10,000
+    // events); the stream then replays from ~10 s before its newest event (for the rates) and
+    // goes on live. A dropped connection resumes after the last event seen.
     if (job.status === "done") {
       this.tiles.allDone(); // nothing more to stream: the final image says it all
     } else {
+      let after = "";
+      try {
+        const snap = await api(`/jobs/${id}/tiles`);
+        if (this.gen !== gen) return;
+        for (const t of snap.done) this.tiles.markDone(t, true);
+        after = snap.replay_from;
+      } catch (e) {
+        if (this.gen !== gen) return; // else: the full replay from the first event will do
+      }
       const stillThere = () => api(`/jobs/${id}`).then(() => true, (e) => e.status !== 404);
       this.stream = new Stream(`/jobs/${id}/events`, {
         tile: (d, eid) => this.onTile(d, eid),
         status: (d) => this.onStatus(d, true),
-      }, (state) => this.streamState(state), stillThere);
+      }, (state) => this.streamState(state), stillThere, after);
     }
     if (!isLive(job.status)) this.tiles.setFinished(job.status, job.error);
     this.schedulePreview(true);

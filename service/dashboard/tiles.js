@@ -41,6 +41,7 @@ export class TileCanvas {
     this.workerOf = new Map(); // rendering tile → worker label
     this.done = 0;
     this.duplicates = 0; // tile events for tiles already done (a resumed stream sends none)
+    this.fromSnapshot = new Uint8Array(n); // done per /tiles: its one event may still come
     this.preview = null;
     this.previewTiles = 0;
     this.final = false;
@@ -50,9 +51,15 @@ export class TileCanvas {
 
   get size() { return this.state.length; }
 
-  markDone(tile) {
+  /** A tile is done: from its event, or (snapshot) from /jobs/{id}/tiles. */
+  markDone(tile, snapshot = false) {
     if (tile < 0 || tile >= this.size) return;
-    if (this.state[tile] === DONE) { this.duplicates++; return; }
+    if (this.state[tile] === DONE) {
+      if (!snapshot && this.fromSnapshot[tile]) this.fromSnapshot[tile] = 0; // its event, replayed
+      else this.duplicates++;
+      return;
+    }
+    if (snapshot) this.fromSnapshot[tile] = 1;
     this.state[tile] = DONE;
     this.fresh[tile] = 1;
     this.workerOf.delete(tile);

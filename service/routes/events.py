@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import anyio
-from fastapi import APIRouter, Depends, Header
+from fastapi import APIRouter, Depends, Header, Query
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
@@ -22,6 +22,11 @@ QueueDep = Annotated[Queue, Depends(get_queue)]
 LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 LastEventId = Annotated[str | None, Header(alias="Last-Event-ID")]
+LastEventIdQuery = Annotated[
+    str | None,
+    Query(alias="last_event_id", description="resume after this event id (the Last-Event-ID "
+          "header, which a browser's EventSource sends when it reconnects, wins)"),
+]  # fmt: skip
 SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
 STREAM = {"content": {"text/event-stream": {}}, "description": "an SSE stream"}
 
@@ -38,13 +43,16 @@ async def job_event_stream(
     limiter: LimiterDep,
     settings: SettingsDep,
     last_event_id: LastEventId = None,
+    after: LastEventIdQuery = None,
 ) -> StreamingResponse:
     """`event: tile` data {tile, rect [x0,y0,x1,y1], worker, tiles_done}; `event: status` data
-    {status, error}. `id:` is the Redis stream id: send it back as Last-Event-ID to resume. The
-    stream ends after the final status (done, failed, cancelled)."""
+    {status, error}. `id:` is the Redis stream id: send it back as Last-Event-ID (or
+    ?last_event_id=) to resume. The stream ends after the final status (done, failed,
+    cancelled)."""
     if await run_in_threadpool(queue.job, job_id) is None:
         raise not_found("job", job_id)
-    events = job_events(queue, job_id, valid_last_id(last_event_id), limiter, settings.keepalive_s)
+    start = valid_last_id(last_event_id) or valid_last_id(after)
+    events = job_events(queue, job_id, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)
 
 
@@ -59,6 +67,8 @@ async def farm_event_stream(
     limiter: LimiterDep,
     settings: SettingsDep,
     last_event_id: LastEventId = None,
+    after: LastEventIdQuery = None,
 ) -> StreamingResponse:
-    events = farm_events(queue, valid_last_id(last_event_id), limiter, settings.keepalive_s)
+    start = valid_last_id(last_event_id) or valid_last_id(after)
+    events = farm_events(queue, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)

@@ -34,7 +34,7 @@ from ..uploads import (
     upload_from_body,
     upload_from_parts,
 )
-from ..views import ErrorBody, Job, job_view
+from ..views import ErrorBody, Job, JobTiles, job_view
 
 router = APIRouter(tags=["jobs"])
 QueueDep = Annotated[Queue, Depends(get_queue)]
@@ -198,6 +198,24 @@ def _job_or_404(queue: Queue, job_id: str) -> dict:
 @router.get("/jobs/{job_id}", response_model=Job, responses={404: ERRORS[404]})
 def get_job(job_id: str, queue: QueueDep) -> dict:
     return job_view(_job_or_404(queue, job_id))
+
+
+@router.get(
+    "/jobs/{job_id}/tiles",
+    response_model=JobTiles,
+    responses={404: ERRORS[404]},
+    summary="Which tiles are done: the grid's state at once, however many tiles the job has",
+)
+def get_job_tiles(job_id: str, queue: QueueDep) -> JobTiles:
+    """The events stream keeps the last ~10,000 events, so a viewer of a bigger job cannot
+    rebuild its grid from the replay: it reads this, then follows the events from replay_from
+    (read first, so no tile committed in between is missed; a tile seen twice is harmless)."""
+    rec = _job_or_404(queue, job_id)
+    last = queue.last_event_id(job_id)
+    ms = int(last.split("-")[0])
+    done = sorted(queue.committed_tiles(job_id))
+    return JobTiles(tiles_total=rec["tiles_total"], done=done,
+                    replay_from=f"{max(0, ms - 10_000)}-0" if ms else "0-0")  # fmt: skip
 
 
 @router.post(
