@@ -7,9 +7,12 @@
   is traced on past the hull face until no face is left before the best hit (a bounded loop).
   Every primitive a ray meets has a hull face in front of the hit unless the ray starts inside the
   hull; those primitives (the hull neighbours of the primitive the ray leaves from, and the hulls
-  holding the eye) are tested up front. So the walk is exact, not a heuristic. A hull that overlaps
-  no other hull and no triangle ("isolated") holds no other surface, so a hit on its primitive
-  ends the walk without a second Embree call.
+  holding the eye) are tested up front. The step past a crossed face (RESTART) can jump a second
+  face lying within it: a coplanar surface of a non-convex polygon (its "partners", tested with
+  it), or another hull's face, after which the ray is inside that hull untested (so after the
+  walk, the hit surface's neighbours holding the hit point are tested). So the walk is exact, not
+  a heuristic. A hull that overlaps no other hull and no triangle ("isolated") holds no other
+  surface, so a hit on its primitive ends the walk without a second Embree call.
 """
 
 from __future__ import annotations
