@@ -35,7 +35,7 @@ class Settings(BaseModel):
     max_zip_entries: int = Field(1000, ge=1)
     default_tile: int = Field(64, ge=1, le=1024)
     assembler: bool = True  # run the assembler thread in this process
-    assemble_interval_s: float = Field(0.25, gt=0)  # the assembler's polling period
+    assemble_interval_s: float = Field(0.25, gt=0)  # assembler's longest wait (wake-ups end it)
     reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles
     keepalive_s: float = Field(15.0, gt=0)  # SSE comment line period
 

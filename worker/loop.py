@@ -31,7 +31,7 @@ class WorkerConfig:
     lease_ms: int = 30_000  # a tile idle this long is taken by another worker
     heartbeat_s: float = 2.0  # heartbeat and lease-renewal period
     max_deliveries: int = 5  # a tile delivered more often goes to the dead-letter stream
-    poll_s: float = 0.25  # idle wait between looks for work
+    poll_s: float = 0.25  # longest idle wait between looks for work (a farm event ends it)
     name: str | None = None  # consumer name; default host-pid
 
 
