@@ -18,6 +18,16 @@ from .vec import dot, keep, max_abs, take
 MISS, PLANE, TRIANGLE, SPHERE, CONE, POLYGON = 0, 1, 2, 3, 4, 5
 
 
+def nearest_per_row(r: np.ndarray, t: np.ndarray, *more: np.ndarray):
+    """Of (row, t, ...) candidates, each row's one with the smallest t: (r, t, *more) sorted
+    by row. Ties keep the earlier candidate."""
+    order = np.lexsort((t, r))
+    r, t = r[order], t[order]
+    first = np.ones(r.size, bool)
+    first[1:] = r[1:] != r[:-1]
+    return keep(first, r, t, *[m[order] for m in more])
+
+
 @dataclass
 class Hits:
     """Nearest hit of each ray: t (n,), kind (n,) int8, idx (n,) primitive index within its kind,
@@ -239,11 +249,8 @@ class Geometry:
         """Keep partner hits (from _test_hulls) that beat each row's current best."""
         r, p, t, u, v = part
         r = rows[r]
-        order = np.lexsort((t, r))
-        r, p, t, u, v = r[order], p[order], t[order], u[order], v[order]
-        first = np.ones(r.size, bool)
-        first[1:] = r[1:] != r[:-1]
-        r, p, t, u, v = keep(first & (t < h.t[r]), r, p, t, u, v)
+        r, t, p, u, v = nearest_per_row(r, t, p, u, v)
+        r, p, t, u, v = keep(t < h.t[r], r, p, t, u, v)
         a = self.n_analytic
         tri = p >= a
         h.t[r] = t
@@ -281,11 +288,8 @@ class Geometry:
             if r.size:
                 self.counters.upfront_tests += r.size
                 t = self.test(p, take(o, r), take(d, r))
-                order = np.lexsort((t, r))  # per row, the smallest t first
-                r, p, t = r[order], p[order], t[order]
-                first = np.ones(r.size, bool)
-                first[1:] = r[1:] != r[:-1]
-                self._take(h, *keep(first, r, p, t))
+                r, t, p = nearest_per_row(r, t, p)
+                self._take(h, r, p, t)
         if self.embree is None:
             return h
         n_exact = self.n_exact
@@ -361,11 +365,8 @@ class Geometry:
             return
         self.counters.recheck_tests += r.size
         t = self.test(p, take(o, r), take(d, r))
-        order = np.lexsort((t, r))
-        r, p, t = r[order], p[order], t[order]
-        first = np.ones(r.size, bool)
-        first[1:] = r[1:] != r[:-1]
-        self._take(h, *keep(first, r, p, t))
+        r, t, p = nearest_per_row(r, t, p)
+        self._take(h, r, p, t)
 
     # -- occlusion ---------------------------------------------------------------------------
     def occluded(
