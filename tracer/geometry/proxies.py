@@ -15,8 +15,9 @@ AUTO_FINE_MAX = 2000  # auto: 80-face hulls up to this many spheres, 20-face one
 # 80 faces hug a sphere closer (fewer re-traces, more hulls isolated: 600 spheres, 1.13 Embree
 # calls per ray against 1.39 with 20 faces); past a few thousand spheres the 4x larger BVH
 # build costs more than that saves at SPD's 512x512 (balls_s4: 7,381 spheres).
-CONE_SIDES = 8  # prism sides of cone hulls: 28 faces; 12 sides (44 faces) hug closer but cost
-# more to build than they save (512x512 spp 1: rings_s7 3.82 -> 3.74 s, tree_s11 0.95 -> 0.89 s)
+CONE_SIDES = 6  # prism sides of cone hulls: 20 faces. More sides hug closer but cost more to
+# build than they save (512x512 spp 1, 2 workers: 12 -> 8 sides, rings_s7 3.82 -> 3.74 s and
+# tree_s11 0.95 -> 0.89 s; 8 -> 6 sides, rings 4.02 -> 4.02-4.09 s and tree 0.91 -> 0.86 s)
 
 
 def icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
