@@ -32,6 +32,14 @@ def not_found(what: str, ident: str) -> ApiError:
     return ApiError(404, f"no {what} {ident!r}", [{"loc": "path.id", "msg": "not found"}])
 
 
+def job_or_404(queue: Any, job_id: str) -> dict:
+    """The job's record (worker.queue.Queue.job), or the 404 that names it."""
+    rec = queue.job(job_id)
+    if rec is None:
+        raise not_found("job", job_id)
+    return rec
+
+
 def error_at(
     status_code: int, loc: str, msg: str, detail: str | None = None, **extra: Any
 ) -> ApiError:

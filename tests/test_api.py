@@ -116,13 +116,6 @@ def api(farm, redis_client):
 
 
 @pytest.fixture
-def queue(redis_server, redis_client):
-    q = Queue.from_url(redis_server.url)
-    yield q
-    q.r.close()
-
-
-@pytest.fixture
 def start_worker(redis_server, redis_client):
     """start_worker(max_tiles=None) runs a real Worker in a thread; all are stopped at the end."""
     running: list[tuple[Worker, threading.Thread]] = []

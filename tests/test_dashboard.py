@@ -95,13 +95,6 @@ def workers(redis_server, redis_client, tmp_path):
         yield farm
 
 
-@pytest.fixture
-def queue(redis_server, redis_client):
-    q = Queue.from_url(redis_server.url)
-    yield q
-    q.r.close()
-
-
 # -- helpers -------------------------------------------------------------------------------------
 def open_dashboard(page, api_server, fragment: str = "") -> None:
     page.goto(f"{api_server.url}/{fragment}")

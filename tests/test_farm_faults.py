@@ -48,11 +48,6 @@ SMALL = with_spp(feature_scene(48, 36), 8)  # 9 tiles of 16 px
 JOB_TIMEOUT = 45.0
 
 
-@pytest.fixture
-def queue(redis_client):
-    return Queue(redis_client)
-
-
 def committed(queue: Queue, job: str) -> set[int]:
     return queue.committed_tiles(job)
 

@@ -12,7 +12,7 @@ from fastapi.responses import StreamingResponse
 from worker.queue import Queue
 
 from ..deps import get_app_settings, get_queue, get_sse_limiter
-from ..errors import not_found
+from ..errors import job_or_404
 from ..settings import Settings
 from ..sse import farm_events, job_events, valid_last_id
 from ..views import ErrorBody
@@ -21,12 +21,25 @@ router = APIRouter(tags=["events"])
 QueueDep = Annotated[Queue, Depends(get_queue)]
 LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
-LastEventId = Annotated[str | None, Header(alias="Last-Event-ID")]
-LastEventIdQuery = Annotated[
-    str | None,
-    Query(alias="last_event_id", description="resume after this event id (the Last-Event-ID "
-          "header, which a browser's EventSource sends when it reconnects, wins)"),
-]  # fmt: skip
+
+
+def resume_from(
+    last_event_id: Annotated[str | None, Header(alias="Last-Event-ID")] = None,
+    after: Annotated[
+        str | None,
+        Query(
+            alias="last_event_id",
+            description="resume after this event id (the Last-Event-ID "
+            "header, which a browser's EventSource sends when it reconnects, wins)",
+        ),
+    ] = None,
+) -> str | None:
+    """Where a stream starts: after the Last-Event-ID header's id, else ?last_event_id=, else
+    from the first event (ids that are not Redis stream ids are ignored)."""
+    return valid_last_id(last_event_id) or valid_last_id(after)
+
+
+ResumeDep = Annotated[str | None, Depends(resume_from)]
 SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
 STREAM = {"content": {"text/event-stream": {}}, "description": "an SSE stream"}
 
@@ -42,16 +55,13 @@ async def job_event_stream(
     queue: QueueDep,
     limiter: LimiterDep,
     settings: SettingsDep,
-    last_event_id: LastEventId = None,
-    after: LastEventIdQuery = None,
+    start: ResumeDep,
 ) -> StreamingResponse:
     """`event: tile` data {tile, rect [x0,y0,x1,y1], worker, tiles_done}; `event: status` data
     {status, error}. `id:` is the Redis stream id: send it back as Last-Event-ID (or
     ?last_event_id=) to resume. The stream ends after the final status (done, failed,
     cancelled)."""
-    if await run_in_threadpool(queue.job, job_id) is None:
-        raise not_found("job", job_id)
-    start = valid_last_id(last_event_id) or valid_last_id(after)
+    await run_in_threadpool(job_or_404, queue, job_id)
     events = job_events(queue, job_id, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)
 
@@ -66,9 +76,7 @@ async def farm_event_stream(
     queue: QueueDep,
     limiter: LimiterDep,
     settings: SettingsDep,
-    last_event_id: LastEventId = None,
-    after: LastEventIdQuery = None,
+    start: ResumeDep,
 ) -> StreamingResponse:
-    start = valid_last_id(last_event_id) or valid_last_id(after)
     events = farm_events(queue, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)

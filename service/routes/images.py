@@ -10,7 +10,7 @@ from fastapi.responses import FileResponse
 from worker.queue import Queue, Status
 
 from ..deps import get_app_settings, get_previews, get_queue
-from ..errors import ApiError, not_found
+from ..errors import ApiError, job_or_404
 from ..imaging import FORMATS, image_path, preview_png
 from ..previews import PreviewCache
 from ..settings import Settings
@@ -39,9 +39,7 @@ def get_image(
     settings: SettingsDep,
     fmt: Annotated[str, Query(alias="format", description="png or exr")] = "png",
 ) -> FileResponse:
-    rec = queue.job(job_id)
-    if rec is None:
-        raise not_found("job", job_id)
+    rec = job_or_404(queue, job_id)
     asked, fmt = fmt, fmt.lower()
     if fmt not in FORMATS:
         msg = f"unknown format {asked!r} (use png or exr)"
@@ -74,9 +72,7 @@ def get_preview(
     settings: SettingsDep,
     previews: Annotated[PreviewCache, Depends(get_previews)],
 ) -> Response:
-    rec = queue.job(job_id)
-    if rec is None:
-        raise not_found("job", job_id)
+    rec = job_or_404(queue, job_id)
     headers = {"Cache-Control": "no-store"}
     final = image_path(settings.data_dir, job_id, "png")
     if rec["status"] == Status.DONE and final.is_file():

@@ -14,7 +14,7 @@ from starlette.requests import ClientDisconnect
 from worker.queue import FINISHED, LIVE, Queue
 
 from ..deps import get_app_settings, get_previews, get_queue
-from ..errors import ApiError, not_found
+from ..errors import ApiError, job_or_404
 from ..imaging import job_dir
 from ..previews import PreviewCache
 from ..settings import Settings
@@ -188,16 +188,9 @@ def list_jobs(
     return out
 
 
-def _job_or_404(queue: Queue, job_id: str) -> dict:
-    rec = queue.job(job_id)
-    if rec is None:
-        raise not_found("job", job_id)
-    return rec
-
-
 @router.get("/jobs/{job_id}", response_model=Job, responses={404: ERRORS[404]})
 def get_job(job_id: str, queue: QueueDep) -> dict:
-    return job_view(_job_or_404(queue, job_id))
+    return job_view(job_or_404(queue, job_id))
 
 
 @router.get(
@@ -210,7 +203,7 @@ def get_job_tiles(job_id: str, queue: QueueDep) -> JobTiles:
     """The events stream keeps the last ~10,000 events, so a viewer of a bigger job cannot
     rebuild its grid from the replay: it reads this, then follows the events from replay_from
     (read first, so no tile committed in between is missed; a tile seen twice is harmless)."""
-    rec = _job_or_404(queue, job_id)
+    rec = job_or_404(queue, job_id)
     last = queue.last_event_id(job_id)
     ms = int(last.split("-")[0])
     done = sorted(queue.committed_tiles(job_id))
@@ -225,13 +218,13 @@ def get_job_tiles(job_id: str, queue: QueueDep) -> JobTiles:
     summary="Stop a job: queued tiles are dropped, running ones discarded",
 )
 def cancel_job(job_id: str, queue: QueueDep) -> dict:
-    rec = _job_or_404(queue, job_id)
+    rec = job_or_404(queue, job_id)
     if rec["status"] in FINISHED:
         raise _finished(job_id, rec["status"])
     status = queue.cancel(job_id)
     if status != "cancelled":  # it finished meanwhile
         raise _finished(job_id, status)
-    return job_view(_job_or_404(queue, job_id))
+    return job_view(job_or_404(queue, job_id))
 
 
 def _finished(job_id: str, status: str) -> ApiError:
@@ -252,9 +245,9 @@ def delete_job(
     settings: SettingsDep,
     previews: Annotated[PreviewCache, Depends(get_previews)],
 ) -> Response:
-    rec = _job_or_404(queue, job_id)
+    rec = job_or_404(queue, job_id)
     if rec["status"] in LIVE or not queue.delete(job_id):
-        rec = _job_or_404(queue, job_id)
+        rec = job_or_404(queue, job_id)
         msg = f"job {job_id} is {rec['status']}: cancel it first"
         raise ApiError(409, msg, [{"loc": "status", "msg": msg}], status=rec["status"])
     shutil.rmtree(job_dir(settings.data_dir, job_id), ignore_errors=True)
