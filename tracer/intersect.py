@@ -79,8 +79,6 @@ class Geometry:
     # per flat_nbr entry: the partner's box, padded
     flat_lo: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     flat_hi: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
-    flat_ulo: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # per polygon: the
-    flat_uhi: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # union of those
     counters: Counters = field(default_factory=Counters)
     record: list | None = None  # when a list, every query's rays are appended (benchmarks)
 
@@ -210,9 +208,7 @@ class Geometry:
         instead, exactly; one whose box does not hold the crossing point cannot be hit there."""
         k = g - (self.n_spheres + self.n_cones)
         sel = np.flatnonzero(k >= 0)
-        k, at = k[sel], at[sel]
-        near = ((at >= self.flat_ulo[k]) & (at <= self.flat_uhi[k])).all(axis=1)  # any partner?
-        rows, k, at = rows[sel[near]], k[near], at[near]
+        rows, k, at = rows[sel], k[sel], at[sel]
         j, e = csr_entries(self.flat_start, k)
         r, pt = rows.take(j), take(at, j)
         inside = ((pt >= self.flat_lo[e]) & (pt <= self.flat_hi[e])).all(axis=1)

@@ -380,9 +380,6 @@ class World:
         order = np.lexsort((cols, rows))  # csr's order
         geo.flat_start, geo.flat_nbr = csr(rows, cols, k)
         geo.flat_lo, geo.flat_hi = (lo - pad)[order], (hi + pad)[order]
-        geo.flat_ulo, geo.flat_uhi = np.full((k, 3), np.inf), np.full((k, 3), -np.inf)
-        np.minimum.at(geo.flat_ulo, rows, lo - pad)
-        np.maximum.at(geo.flat_uhi, rows, hi + pad)
 
     # -- surfaces -----------------------------------------------------------------------------
     def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:
