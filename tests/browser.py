@@ -1,5 +1,5 @@
-"""Helpers for the dashboard's browser tests: a restartable API server, headless Chromium through
-playwright-python, canvas sampling and screenshots.
+"""Helpers for the dashboard's browser tests: headless Chromium through playwright-python,
+canvas sampling and screenshots (the API server they drive: farm.ApiServer).
 
 Chromium is Debian's (`apt-get install chromium`, see `make browser`), never a browser that
 playwright downloads; it runs with the flags below, so it makes no connection but to the test's
@@ -10,16 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-import threading
-import time
 from pathlib import Path
-
-import httpx
-import uvicorn
-
-from service.app import create_app
-from service.settings import Settings
-from worker.redis_server import free_port
 
 CHROMIUM = os.environ.get("RAYFARM_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
@@ -40,43 +31,6 @@ def browser_missing() -> str | None:
 
 def launch(playwright):
     return playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
-
-
-class ApiServer:
-    """The real API (uvicorn, assembler included) in a thread on a fixed loopback port, which
-    can be stopped and started again on the same port, like an API restart."""
-
-    def __init__(self, settings: Settings) -> None:
-        self.settings = settings
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.server: uvicorn.Server | None = None
-        self.thread: threading.Thread | None = None
-
-    def start(self, timeout: float = 15.0) -> ApiServer:
-        config = uvicorn.Config(
-            create_app(self.settings), host="127.0.0.1", port=self.port, log_level="warning",
-            timeout_graceful_shutdown=1,
-        )  # fmt: skip
-        self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
-        self.thread.start()
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
-                    return self
-            except httpx.TransportError:
-                pass
-            time.sleep(0.05)
-        raise RuntimeError(f"the API did not start on {self.url}")
-
-    def stop(self) -> None:
-        if self.server is not None:
-            self.server.should_exit = True
-            self.thread.join(15)
-            assert not self.thread.is_alive(), "the API server did not stop"
-            self.server = None
 
 
 def write_scene(folder: Path, name: str, doc: dict | str) -> Path:

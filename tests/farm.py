@@ -2,8 +2,8 @@
 
 Everything here talks to a real Redis through `worker.queue.Queue` (plus a few read-only
 commands on the keys queue.py documents) and runs real `python -m service.cli worker`
-subprocesses. Until the service's assembler exists, `stitch` assembles a job's image itself
-from the committed tiles.
+subprocesses, and the real API (`ApiServer`). `stitch` assembles a job's image itself from the
+committed tiles, independently of the service's assembler.
 """
 
 from __future__ import annotations
@@ -22,18 +22,64 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+import httpx
 import numpy as np
 import redis
+import uvicorn
 
+from service.app import create_app
+from service.settings import Settings
 from tracer.render import render_image
 from tracer.scene import canonical_json, load_scene, scene_hash
 from tracer.world import World
 from worker.queue import GROUP, Queue, k_done, k_tiles, tile_rects
+from worker.redis_server import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
 LEASE_MS = 1500
 HEARTBEAT_S = 0.3
 HOST = socket.gethostname()
+
+
+# -- the API server -------------------------------------------------------------------------------
+class ApiServer:
+    """The real API (uvicorn, assembler included unless the settings say not) in a thread on a
+    fixed loopback port, which can be stopped and started again on the same port, like an API
+    restart."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.server: uvicorn.Server | None = None
+        self.thread: threading.Thread | None = None
+
+    def start(self, timeout: float = 15.0, healthy: bool = True) -> ApiServer:
+        """Serve, and wait until /healthz answers 200 (healthy=False: answers at all, for an
+        API whose Redis is down)."""
+        config = uvicorn.Config(
+            create_app(self.settings), host="127.0.0.1", port=self.port, log_level="warning",
+            timeout_graceful_shutdown=1,
+        )  # fmt: skip
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200 or not healthy:
+                    return self
+            except httpx.TransportError:
+                pass
+            time.sleep(0.05)
+        raise RuntimeError(f"the API did not start on {self.url}")
+
+    def stop(self) -> None:
+        if self.server is not None:
+            self.server.should_exit = True
+            self.thread.join(15)
+            assert not self.thread.is_alive(), "the API server did not stop"
+            self.server = None
 
 
 # -- scenes and jobs ------------------------------------------------------------------------------

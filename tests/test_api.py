@@ -18,10 +18,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-import uvicorn
+from farm import ApiServer
 
 from scenes import feature_scene
-from service.app import create_app
 from service.settings import Settings
 from tracer.imageio import linear_to_srgb8, read_image
 from tracer.render import render_image
@@ -61,35 +60,6 @@ f 2 7 6
 
 
 # -- the server --------------------------------------------------------------------------------
-class ServerThread:
-    """uvicorn serving an app in a daemon thread, on a free loopback port."""
-
-    def __init__(self, settings: Settings) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        config = uvicorn.Config(
-            create_app(settings), host="127.0.0.1", port=self.port, log_level="warning",
-            timeout_graceful_shutdown=2,
-        )  # fmt: skip
-        self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)
-
-    def start(self) -> ServerThread:
-        self.thread.start()
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline:
-            try:
-                httpx.get(f"{self.url}/healthz", timeout=1)
-                return self
-            except httpx.TransportError:
-                time.sleep(0.05)
-        raise RuntimeError("the API server did not start")
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(10)
-
-
 @pytest.fixture(scope="module")
 def farm(redis_server, tmp_path_factory):
     settings = Settings(
@@ -102,7 +72,7 @@ def farm(redis_server, tmp_path_factory):
         assemble_interval_s=0.05,
         keepalive_s=2.0,
     )
-    server = ServerThread(settings).start()
+    server = ApiServer(settings).start()
     yield server, settings
     server.stop()
 
@@ -331,7 +301,7 @@ def test_events_resume_with_last_event_id_after_the_api_restarts(
 ):
     settings = Settings(redis_url=redis_server.url, data_dir=tmp_path, default_tile=TILE,
                         assemble_interval_s=0.05, keepalive_s=1.0)  # fmt: skip
-    first = ServerThread(settings).start()
+    first = ApiServer(settings).start()
     job = httpx.post(f"{first.url}/api/v1/jobs", json=feature_scene(48, 36)).json()
     path = f"/api/v1/jobs/{job['id']}/events"
     start_worker(max_tiles=3).join(DEADLINE_S)
@@ -339,7 +309,7 @@ def test_events_resume_with_last_event_id_after_the_api_restarts(
     assert [kind for _, kind, _ in seen] == ["status", "status", "tile", "tile", "tile"]
     first.stop()
 
-    second = ServerThread(settings).start()
+    second = ApiServer(settings).start()
     try:
         start_worker(name="after-restart")
         rest = read_sse(second.url, path, last_id=seen[-1][0])
@@ -617,7 +587,9 @@ def test_docs_dashboard_and_openapi(api):
 
 def test_healthz_is_503_without_redis(tmp_path):
     dead = f"redis://127.0.0.1:{free_port()}/0"  # nothing listens there
-    server = ServerThread(Settings(redis_url=dead, data_dir=tmp_path, assembler=False)).start()
+    server = ApiServer(Settings(redis_url=dead, data_dir=tmp_path, assembler=False)).start(
+        healthy=False
+    )
     try:
         r = httpx.get(f"{server.url}/healthz", timeout=10)
         assert r.status_code == 503 and r.json()["redis"] == "unreachable"

@@ -16,14 +16,13 @@ import pytest
 from browser import (
     VIEWPORT,
     WATCH_FRAMES_JS,
-    ApiServer,
     browser_missing,
     canvas_pixels,
     launch,
     shot,
     write_scene,
 )
-from farm import HEARTBEAT_S, Workers
+from farm import HEARTBEAT_S, ApiServer, Workers
 
 from scenes import feature_scene
 from service.settings import Settings

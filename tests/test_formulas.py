@@ -404,8 +404,9 @@ def test_embree_mesh_from_face_tuples_hits_like_the_int_array():
     plain = rtcore_scene.EmbreeScene()
     keep_alive = TriangleMesh(plain, v, f)
     want = plain.run(o, d, dists=np.full(2000, 1e30, np.float32), output=1)
+    del keep_alive  # the mesh object outlives the query it was built for
     t, face, u, w = EmbreeMesh(v, f).intersect(o, d, np.full(2000, 1e30), Counters())
-    assert keep_alive is not None and (face >= 0).sum() > 100
+    assert (face >= 0).sum() > 100  # enough hits for the comparison to mean something
     np.testing.assert_array_equal(face, want["primID"])
     np.testing.assert_array_equal(t, want["tfar"])
     np.testing.assert_array_equal(u, want["u"])
