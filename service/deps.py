@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import anyio
-from fastapi import Request
+from fastapi import Depends, Request
 from prometheus_client import CollectorRegistry
 
 from worker.queue import Queue
@@ -32,3 +34,11 @@ def get_sse_limiter(request: Request) -> anyio.CapacityLimiter:
 
 def get_metrics_registry(request: Request) -> CollectorRegistry:
     return request.app.state.metrics
+
+
+# the dependencies as route parameter types (FastAPI's Annotated style), one definition each
+QueueDep = Annotated[Queue, Depends(get_queue)]
+SettingsDep = Annotated[Settings, Depends(get_app_settings)]
+PreviewsDep = Annotated[PreviewCache, Depends(get_previews)]
+LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
+RegistryDep = Annotated[CollectorRegistry, Depends(get_metrics_registry)]

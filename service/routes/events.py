@@ -4,23 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated
 
-import anyio
 from fastapi import APIRouter, Depends, Header, Query
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from worker.queue import Queue
-
-from ..deps import get_app_settings, get_queue, get_sse_limiter
+from ..deps import LimiterDep, QueueDep, SettingsDep
 from ..errors import job_or_404
-from ..settings import Settings
 from ..sse import farm_events, job_events, valid_last_id
 from ..views import ErrorBody
 
 router = APIRouter(tags=["events"])
-QueueDep = Annotated[Queue, Depends(get_queue)]
-LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
-SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 
 
 def resume_from(

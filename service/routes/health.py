@@ -2,23 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import redis
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Response
 from fastapi.responses import JSONResponse, PlainTextResponse
-from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry
+from prometheus_client import CONTENT_TYPE_LATEST
 
-from worker.queue import Queue
-
-from ..deps import get_metrics_registry, get_queue
+from ..deps import QueueDep, RegistryDep
 from ..metrics import render_metrics
 
 router = APIRouter(tags=["health"])
 
 
 @router.get("/healthz", summary="200 when the API can reach Redis, else 503")
-def healthz(queue: Annotated[Queue, Depends(get_queue)]) -> JSONResponse:
+def healthz(queue: QueueDep) -> JSONResponse:
     try:
         queue.ping()
     except redis.RedisError as exc:
@@ -32,7 +28,7 @@ def healthz(queue: Annotated[Queue, Depends(get_queue)]) -> JSONResponse:
     responses={200: {"content": {CONTENT_TYPE_LATEST: {}}, "description": "Prometheus text"}},
     summary="The farm's metrics, in the Prometheus text format",
 )
-def metrics(registry: Annotated[CollectorRegistry, Depends(get_metrics_registry)]) -> Response:
+def metrics(registry: RegistryDep) -> Response:
     try:
         return Response(render_metrics(registry), media_type=CONTENT_TYPE_LATEST)
     except redis.RedisError as exc:

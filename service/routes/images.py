@@ -4,21 +4,17 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Query, Response
 from fastapi.responses import FileResponse
 
-from worker.queue import Queue, Status
+from worker.queue import Status
 
-from ..deps import get_app_settings, get_previews, get_queue
+from ..deps import PreviewsDep, QueueDep, SettingsDep
 from ..errors import ApiError, job_or_404
 from ..imaging import FORMATS, image_path, preview_png
-from ..previews import PreviewCache
-from ..settings import Settings
 from ..views import ErrorBody
 
 router = APIRouter(tags=["images"])
-QueueDep = Annotated[Queue, Depends(get_queue)]
-SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 IMAGE = {"image/png": {}, "image/x-exr": {}}
 
 
@@ -70,7 +66,7 @@ def get_preview(
     job_id: str,
     queue: QueueDep,
     settings: SettingsDep,
-    previews: Annotated[PreviewCache, Depends(get_previews)],
+    previews: PreviewsDep,
 ) -> Response:
     rec = job_or_404(queue, job_id)
     headers = {"Cache-Control": "no-store"}

@@ -6,17 +6,16 @@ import shutil
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from starlette.formparsers import MultiPartException, MultiPartParser
 from starlette.requests import ClientDisconnect
 
-from worker.queue import FINISHED, LIVE, Queue
+from worker.queue import FINISHED, LIVE
 
-from ..deps import get_app_settings, get_previews, get_queue
+from ..deps import PreviewsDep, QueueDep, SettingsDep
 from ..errors import ApiError, job_or_404
 from ..imaging import job_dir
-from ..previews import PreviewCache
 from ..settings import Settings
 from ..submit import submit_job
 from ..uploads import (
@@ -37,8 +36,6 @@ from ..uploads import (
 from ..views import ErrorBody, Job, JobTiles, job_view
 
 router = APIRouter(tags=["jobs"])
-QueueDep = Annotated[Queue, Depends(get_queue)]
-SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 MAX_FIELDS = 16  # plain (non-file) form fields: tile_size, priority, name, scene
 DRAIN_CAP = 64 << 20  # after an early 4xx, read (and drop) this much more so the client sees it
 ERRORS = {
@@ -243,7 +240,7 @@ def delete_job(
     job_id: str,
     queue: QueueDep,
     settings: SettingsDep,
-    previews: Annotated[PreviewCache, Depends(get_previews)],
+    previews: PreviewsDep,
 ) -> Response:
     rec = job_or_404(queue, job_id)
     if rec["status"] in LIVE or not queue.delete(job_id):

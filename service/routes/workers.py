@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Query
 
-from worker.queue import Queue
-
-from ..deps import get_queue
+from ..deps import QueueDep
 from ..views import Worker, worker_view
 
 router = APIRouter(tags=["workers"])
@@ -16,7 +14,7 @@ router = APIRouter(tags=["workers"])
 
 @router.get("/workers", response_model=list[Worker], summary="Workers seen in the last hour")
 def list_workers(
-    queue: Annotated[Queue, Depends(get_queue)],
+    queue: QueueDep,
     alive: Annotated[bool | None, Query(description="only live (true) or dead (false)")] = None,
 ) -> list[dict]:
     """Live workers first. `alive` is false once a worker missed three heartbeats or exited."""
