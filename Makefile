@@ -11,6 +11,10 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@# the native hits stage (tracer/native/kernel.c), compiled once into ~/.cache/rayfarm; without
+	@# a C compiler the tracer uses its numpy hull walk instead (same images, ~3-6x slower)
+	$(BIN)/python -c "from tracer import native; native.build()" || \
+		echo "note: native kernel not built; the tracer will use its numpy hits stage"
 	touch $(STAMP)
 
 # The farm on this machine (embedded Redis, API + dashboard, one worker per core); submits the

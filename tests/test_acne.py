@@ -17,6 +17,8 @@ from tracer.scene import load_scene
 from tracer.shading import offset_origin
 from tracer.world import SPAWN_EPS, World
 
+pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+
 N = 2000  # rays shot at each primitive
 PLACES = [(1e-4, 0.0), (1.0, 0.0), (1e6, 0.0), (1e-4, 1e5), (1.0, 1e5), (1e6, 1e5)]
 C_SHAPE = [(0, 0), (3, 0), (3, 1), (1, 1), (1, 2), (3, 2), (3, 3), (0, 3)]

@@ -25,6 +25,8 @@ from tracer.tiles import Rect
 from tracer.whitted import new_stats
 from tracer.world import World
 
+pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+
 BG = [0.05, 0.05, 0.1]
 
 
@@ -108,7 +110,7 @@ def test_samples_depend_only_on_seed_pixel_and_index():
 
 # -- adaptive sampling ---------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def adaptive_world() -> World:
+def adaptive_world(kernel) -> World:
     return World(load_scene(adaptive_doc()))
 
 

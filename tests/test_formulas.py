@@ -21,6 +21,8 @@ from tracer.scene import load_scene
 from tracer.shading import reflect, refract, surface_color
 from tracer.world import World
 
+pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+
 rows = np.atleast_2d
 
 

@@ -12,6 +12,8 @@ from tracer.render import render_image, render_tile
 from tracer.scene import load_scene
 from tracer.world import SPAWN_EPS, World
 
+pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+
 
 @pytest.fixture(scope="module")
 def doc():
@@ -19,7 +21,7 @@ def doc():
 
 
 @pytest.fixture(scope="module")
-def image(doc):
+def image(doc, kernel):
     return render_image(World(load_scene(doc)), tile_size=16)
 
 

@@ -23,6 +23,8 @@ from tracer.render import render_image
 from tracer.scene import Material, load_scene
 from tracer.world import World
 
+pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+
 BUNNY = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "meshes" / "stanford-bunny.obj"
 
 

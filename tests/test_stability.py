@@ -28,6 +28,8 @@ from tracer.render import render_image
 from tracer.scene import SceneError, load_scene
 from tracer.world import SPAWN_EPS, World
 
+pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+
 SPD = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "spd" / "nff"
 ATOL = 1e-6  # tracer vs float64 oracle where both take the same decisions (module docstring)
 
@@ -345,12 +347,13 @@ def test_overlapping_coplanar_polygons_and_triangles_have_no_holes():
     assert in_quad.any() and in_poly.any() and (in_quad & in_poly).any()
 
 
-def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it():
+def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it(kernel):
     """A non-convex polygon's Embree hull is its flat bounding rectangle; a ray that crosses it
     and misses the polygon restarts a step (accel.RESTART) past it. A triangle quad 3e-7
     (normalised) behind that plane, inside the step, is always behind the rectangle for Embree,
     so the step jumps it unless the polygon's coplanar partners are tested: every ray aimed
-    at the quad outside the polygon must hit the quad (without the partners, some do not)."""
+    at the quad outside the polygon must hit the quad (without the partners, some do not).
+    The native kernel has no hulls and no step: the same rays must hit the quad there too."""
     quad = {"type": "triangles", "material": "red",
             "vertices": [[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]],
             "faces": [[0, 2, 1], [0, 3, 2]]}  # fmt: skip
@@ -373,8 +376,9 @@ def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it(
     world = World(load_scene(coplanar_doc([quad, poly, other, above], {"red": RED, "blue": BLUE})))
     geo = world.geometry
     a = geo.n_analytic
-    assert a == 2 and sorted(geo.flat_face.tolist()) == [0, 1]
-    assert sorted(geo.flat_nbr[geo.flat_start[0] : geo.flat_start[1]].tolist()) == [1, a, a + 1]
+    if kernel == "numpy":
+        assert a == 2 and sorted(geo.flat_face.tolist()) == [0, 1]
+        assert sorted(geo.flat_nbr[geo.flat_start[0] : geo.flat_start[1]].tolist()) == [1, a, a + 1]
     # rays straight down at points of the quad inside the rectangle but outside both polygons
     xz = np.array([[0.0, 0.4], [0.05, 0.6], [-0.05, 0.75], [0.02, 0.3]])
     target = np.column_stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]])
@@ -386,12 +390,14 @@ def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it(
     np.testing.assert_allclose(world.to_world(o + hits.t[:, None] * d), target, atol=1e-9)
     past = np.full(len(xz), 2.0 / world.scale)  # shadow segments through the quad
     assert geo.occluded(o, d, past, origin).all()
+    if kernel != "numpy":
+        return
     geo.flat_nbr = geo.flat_nbr[:0]  # the walk without partners: the quad is jumped
     assert (geo.closest(o, d, origin).kind != TRIANGLE).any()
     assert not geo.occluded(o, d, past, origin).any()
 
 
-def test_a_ray_past_one_polygons_rectangle_still_meets_a_coplanar_polygon_behind_it():
+def test_a_ray_past_one_polygons_rectangle_still_meets_a_coplanar_polygon_behind_it(kernel):
     """The same with two non-convex polygons and no triangle (gears_s4 stacks its gears so):
     the second polygon, 3e-7 behind the first's plane, is its partner and is hit."""
     notch = [[-0.8, 0, -0.8], [0.8, 0, -0.8], [0.8, 0, 0.8], [0, 0, 0], [-0.8, 0, 0.8]]
@@ -402,7 +408,8 @@ def test_a_ray_past_one_polygons_rectangle_still_meets_a_coplanar_polygon_behind
              "vertices": [[x, lift, z] for x, _, z in notch]}  # fmt: skip
     world = World(load_scene(coplanar_doc([back, front], {"red": RED, "blue": BLUE})))
     geo = world.geometry
-    assert len(geo.flat_face) == 0 and geo.flat_nbr.tolist() == [1, 0]
+    if kernel == "numpy":
+        assert len(geo.flat_face) == 0 and geo.flat_nbr.tolist() == [1, 0]
     xz = np.array([[0.0, 0.5], [0.05, 0.6], [-0.05, 0.75]])  # in back, outside front
     o = world.to_local(np.column_stack([xz[:, 0], np.ones(len(xz)), xz[:, 1]]))
     d = np.tile([0.0, -1.0, 0.0], (len(xz), 1))
@@ -608,7 +615,7 @@ def test_no_acne_at_any_scale(contact_oracle, scale, shift):
 
 
 @pytest.mark.skipif(not SPD.is_dir(), reason=f"no SPD scenes at {SPD}")
-def test_the_image_does_not_depend_on_the_hulls(monkeypatch):
+def test_the_image_does_not_depend_on_the_hulls(monkeypatch, kernel):
     """Hulls only choose which primitives get the exact test, so tree_s11 (4,095 branches that
     meet 4,095 spheres at their joints) renders the same with 6-, 8- and 12-sided cone hulls and
     20- or 80-face sphere hulls. Where two hull faces lie within the walk's restart step, the
@@ -616,6 +623,8 @@ def test_the_image_does_not_depend_on_the_hulls(monkeypatch):
     pixels changed with the cone hull before Geometry._recheck."""
     from tracer.geometry import proxies
 
+    if kernel != "numpy":
+        pytest.skip("hulls are the numpy hits stage's (the native kernel has none)")
     scene = load_scene(SPD / "tree_s11.nff").with_image(width=96, height=96, max_depth=5)
     images = []
     for sides, subdivisions in ((8, None), (6, 0), (12, 1)):

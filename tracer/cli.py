@@ -48,6 +48,7 @@ def add_render_command(sub) -> None:
 
 
 def cmd_render(args) -> int:
+    from . import native
     from .imageio import write_image
     from .parallel import render_parallel
     from .scene import SceneError, load_scene, scene_hash
@@ -91,6 +92,13 @@ def cmd_render(args) -> int:
             bar.reset(total=total)
         bar.update(done - bar.n)
 
+    try:
+        kernel = native.describe()
+    except (RuntimeError, ValueError) as err:  # RAYFARM_KERNEL=native that cannot build, or a typo
+        print(f"rayfarm: {err}", file=sys.stderr)
+        return 2
+    if kernel != "native" and not args.quiet and native.mode() != "numpy":
+        print(f"rayfarm: note: tracing with the {kernel}", file=sys.stderr)
     tile = args.tile_size or auto_tile_size(
         scene.image.width, scene.image.height, scene.image.spp, args.workers
     )
@@ -117,6 +125,7 @@ def cmd_render(args) -> int:
     for kind in ("eye", "shadow", "reflected", "refracted"):
         meta[f"rayfarm:rays_{kind}"] = int(stats.get(kind, 0))
     meta["rayfarm:rays_embree"] = int(stats.get("embree_rays", 0))
+    meta["rayfarm:kernel"] = kernel.split(" ")[0]  # the hits stage: native or numpy
     out.parent.mkdir(parents=True, exist_ok=True)
     write_image(out, img, meta)
     if not args.quiet:

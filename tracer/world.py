@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import native
 from .accel import RESTART, EmbreeMesh, ball_triangle_pairs, csr, neighbour_table, overlap_pairs
 from .camera import Camera
 from .geometry import cone as cone_geo
@@ -21,6 +22,7 @@ from .geometry import sphere as sphere_geo
 from .geometry.polygon import Polygons, convex_mask, newell_normals
 from .intersect import CONE, PLANE, POLYGON, SPHERE, TRIANGLE, Geometry, Hits
 from .loaders.meshes import object_arrays
+from .native.hits import NativeGeometry
 from .vec import dot, normalize
 
 # a surface this close to a non-convex polygon's plane (normalised units, relative to
@@ -256,6 +258,9 @@ class World:
         geo = Geometry(
             pp, pn, corners[:, 0].copy(), self.tri_ng, sc, sr, cb, axis, ch, r0, slope, polyset
         )
+        lib = native.load()
+        if lib is not None:  # the compiled hits stage: no hulls to build
+            return NativeGeometry.build(geo, lib, corners, concave)
         hull_v, hull_f = self._build_hulls(geo, concave, r1, corners)
         verts = np.concatenate([corners.reshape(-1, 3), hull_v])
         faces = np.concatenate(

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import redis
 
+from tracer import native
 from tracer.render import render_tile
 from tracer.whitted import RAY_KINDS, new_stats
 
@@ -65,7 +66,7 @@ class Worker:
         beat = threading.Thread(target=self._beat_loop, name="heartbeat", daemon=True)
         self._beat()
         beat.start()
-        log.info("worker %s started", self.id)
+        log.info("worker %s started; hits stage: %s", self.id, native.describe())
         done = 0
         try:
             while not self._stop.is_set():

@@ -1,0 +1,177 @@
+"""Geometry whose closest-hit and occlusion queries run in the compiled kernel (kernel.c).
+
+Same tables, same answers as tracer/intersect.py's Geometry (the numpy hull walk), from one
+Embree scene holding the exact triangles and every analytic primitive as user geometry: no hulls,
+no walk, no neighbour lists. Planes stay in numpy (a handful of infinite surfaces, no BVH).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+
+import numpy as np
+
+from ..intersect import Geometry, Hits
+
+# user-geometry boxes grow by this much, relative to max(1, |coordinate|) (normalised units), so
+# that Embree's float32 box tests never cut a ray the float64 test would hit: the ray Embree sees
+# is the float64 one rounded (~6e-8 relative), far below this
+BOX_PAD = 1e-5
+
+
+class _Tables(ctypes.Structure):
+    """kernel.c's Tables, field for field."""
+
+    _fields_ = [(name, ctypes.c_int64) for name in ("n_tri", "n_sph", "n_cone", "n_poly")] + [
+        (name, ctypes.c_void_p)
+        for name in (
+            "tri_v0", "tri_ng", "tri_vertices", "sph_c", "sph_r", "cone_b", "cone_a", "cone_h",
+            "cone_r0", "cone_s", "poly_n", "poly_p", "poly_axes", "ua", "va", "ub", "vb",
+            "slab_v0", "slab_h", "slab_n", "slab_base", "slab_start", "slab_edge", "sph_box",
+            "cone_box", "poly_box",
+        )
+    ]  # fmt: skip
+
+
+def boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(k, 8) float32 rows lo xyz, 0, hi xyz, 0 (Embree's RTCBounds), padded by BOX_PAD and
+    rounded outward to float32."""
+    pad = BOX_PAD * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)).max(axis=1, initial=0.0))
+    out = np.zeros((len(lo), 8), np.float32)
+    out[:, 0:3] = np.nextafter((lo - pad[:, None]).astype(np.float32), np.float32(-np.inf))
+    out[:, 4:7] = np.nextafter((hi + pad[:, None]).astype(np.float32), np.float32(np.inf))
+    return out
+
+
+def cone_boxes(base, axis, height, r0, slope) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of open cones: the union of the boxes of their two end circles."""
+    apex = base + height[:, None] * axis
+    r1 = r0 + slope * height
+    across = np.sqrt(np.maximum(0.0, 1.0 - axis * axis))  # a unit circle's half-extent per axis
+    e0, e1 = r0[:, None] * across, r1[:, None] * across
+    return np.minimum(base - e0, apex - e1), np.maximum(base + e0, apex + e1)
+
+
+class NativeGeometry(Geometry):
+    """Geometry answered by kernel.c. Build with `NativeGeometry.build(geo, lib, corners,
+    polygons)` from a Geometry holding the tables (no hulls)."""
+
+    _lib = None
+    _world = None
+    _keep: tuple = ()
+
+    @classmethod
+    def build(cls, geo: Geometry, lib, corners: np.ndarray, polygons: list) -> NativeGeometry:
+        """corners (T, 3, 3): the exact triangles; polygons: the non-convex polygons' vertex
+        arrays (for their boxes), all in normalised space."""
+        self = cls(**{f: getattr(geo, f) for f in geo.__dataclass_fields__})
+        self._lib = lib
+        f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+        i64 = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+        p = self.polys
+        if polygons:
+            plo = np.array([v.min(axis=0) for v in polygons])
+            phi = np.array([v.max(axis=0) for v in polygons])
+        else:
+            plo = phi = np.zeros((0, 3))
+        keep = dict(
+            tri_v0=f64(self.tri_v0), tri_ng=f64(self.tri_ng),
+            tri_vertices=np.ascontiguousarray(corners.reshape(-1, 3), np.float32),
+            sph_c=f64(self.sph_center), sph_r=f64(self.sph_radius),
+            cone_b=f64(self.cone_base), cone_a=f64(self.cone_axis), cone_h=f64(self.cone_height),
+            cone_r0=f64(self.cone_r0), cone_s=f64(self.cone_slope),
+            poly_n=f64(p.normal), poly_p=f64(p.point), poly_axes=i64(p.axes),
+            ua=f64(p.ua), va=f64(p.va), ub=f64(p.ub), vb=f64(p.vb),
+            slab_v0=f64(p.slab_v0), slab_h=f64(p.slab_h), slab_n=i64(p.slab_n),
+            slab_base=i64(p.slab_base), slab_start=i64(p.slab_start), slab_edge=i64(p.slab_edge),
+            sph_box=boxes(self.sph_center - self.sph_radius[:, None],
+                          self.sph_center + self.sph_radius[:, None]),
+            cone_box=boxes(*cone_boxes(self.cone_base, self.cone_axis, self.cone_height,
+                                       self.cone_r0, self.cone_slope)),
+            poly_box=boxes(plo, phi),
+        )  # fmt: skip
+        tables = _Tables(
+            len(self.tri_v0), self.n_spheres, self.n_cones, len(p.edge_count),
+            **{name: a.ctypes.data for name, a in keep.items()},
+        )  # fmt: skip
+        self._keep = (keep, tables)
+        self._world = lib.rf_world_new(ctypes.byref(tables), None)
+        if not self._world:
+            raise RuntimeError("Embree could not create a device for the native kernel")
+        err = lib.rf_world_error(self._world)
+        if err:
+            raise RuntimeError(f"Embree error {err} while building the native kernel's scene")
+        return self
+
+    def __del__(self):
+        if self._world and self._lib is not None:
+            self._lib.rf_world_free(self._world)
+            self._world = None
+
+    def commit(self) -> None:
+        """The BVH is built in build()."""
+
+    def closest(
+        self, o: np.ndarray, d: np.ndarray, origin: np.ndarray, outward: np.ndarray | None = None
+    ) -> Hits:
+        """As Geometry.closest."""
+        n = len(o)
+        if self.record is not None:
+            self.record.append(("closest", o.astype(np.float32), d.astype(np.float32), None))
+        h = Hits(np.full(n, np.inf), np.zeros(n, np.int8), np.full(n, -1, np.int64),
+                 np.zeros(n), np.zeros(n))  # fmt: skip
+        self._planes(o, d, h)
+        o, d, origin = _c64(o), _c64(d), np.ascontiguousarray(origin, np.int64)
+        out = None if outward is None else np.ascontiguousarray(outward, np.bool_)
+        start = time.perf_counter()
+        tests = self._lib.rf_closest(
+            self._world, n, o.ctypes.data, d.ctypes.data, origin.ctypes.data,
+            None if out is None else out.ctypes.data, h.t.ctypes.data, h.kind.ctypes.data,
+            h.idx.ctypes.data, h.u.ctypes.data, h.v.ctypes.data,
+        )  # fmt: skip
+        self._count(n, tests, start)
+        return h
+
+    def occluded(
+        self,
+        o: np.ndarray,
+        d: np.ndarray,
+        dist: np.ndarray,
+        origin: np.ndarray,
+        outward: np.ndarray | None = None,
+        light: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """As Geometry.occluded (`light` is not needed here)."""
+        n = len(o)
+        if self.record is not None:
+            self.record.append(("occluded", o.astype(np.float32), d.astype(np.float32),
+                                dist.astype(np.float32)))  # fmt: skip
+        blocked = np.zeros(n, bool)
+        for j in range(len(self.plane_point)):
+            blocked |= self._plane_t(j, o, d) < dist
+        o, d, dist = _c64(o), _c64(d), _c64(dist)
+        origin = np.ascontiguousarray(origin, np.int64)
+        out = None if outward is None else np.ascontiguousarray(outward, np.bool_)
+        start = time.perf_counter()
+        tests = self._lib.rf_occluded(
+            self._world, n, o.ctypes.data, d.ctypes.data, dist.ctypes.data, origin.ctypes.data,
+            None if out is None else out.ctypes.data, blocked.ctypes.data,
+        )  # fmt: skip
+        self._count(n, tests, start)
+        return blocked
+
+    def _plane_t(self, j: int, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        from ..geometry import plane
+
+        return plane.intersect(self.plane_point[j], self.plane_normal[j], o, d)
+
+    def _count(self, n: int, tests: int, start: float) -> None:
+        c = self.counters
+        c.embree_s += time.perf_counter() - start
+        c.embree_rays += n
+        c.hull_tests += int(tests)
+
+
+def _c64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, np.float64)

@@ -1,0 +1,472 @@
+/* The hits stage in C: one Embree 4 scene over exact triangles and the analytic primitives as
+ * Embree user geometry, queried one ray at a time (rtcIntersect1 / rtcOccluded1) for whole
+ * batches handed over from numpy. See tracer/native/__init__.py for how it is built and loaded,
+ * and tracer/intersect.py for the numpy path it must agree with.
+ *
+ * Exactness: the analytic primitives (spheres, open cones, non-convex polygons) are intersected
+ * in float64 from the float64 ray, by the same formulas, in the same order of IEEE operations, as
+ * tracer/geometry/{sphere,cone,polygon}.py (compiled with -ffp-contract=off: no fused multiply-
+ * adds). Triangles are found by Embree in float32 and their t is refined in float64 on the
+ * triangle's plane (as Geometry._refine), in an intersection filter, so every candidate competes
+ * by its float64 t. Embree only needs the user primitives' boxes (computed and padded in Python)
+ * to be conservative; nothing is stepped over, so the hull walk's blind spots do not exist here.
+ *
+ * The declarations below are the parts of Embree 4's public C API this file uses, written out
+ * because the embreex wheel ships libembree4 without its headers. They follow Embree 4.x's
+ * documented ABI (RTC_MAX_INSTANCE_LEVEL_COUNT = 1, no RTC_MIN_WIDTH); RTCHit and the ray query
+ * context get room to spare so that a library built with instance arrays (instPrimID) cannot
+ * write past them.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ---- Embree 4 ABI (the subset used) ---------------------------------------------------------- */
+typedef void *RTCDevice;
+typedef void *RTCScene;
+typedef void *RTCGeometry;
+
+enum { RTC_GEOMETRY_TYPE_TRIANGLE = 0, RTC_GEOMETRY_TYPE_USER = 120 };
+enum { RTC_BUFFER_TYPE_INDEX = 0, RTC_BUFFER_TYPE_VERTEX = 1 };
+enum { RTC_FORMAT_UINT3 = 0x5003, RTC_FORMAT_FLOAT3 = 0x9003 };
+#define RTC_SCENE_FLAG_ROBUST (1 << 2)
+#define RTC_INVALID_GEOMETRY_ID ((unsigned int)-1)
+#define RTC_FEATURE_FLAG_ALL 0xffffffffu
+
+typedef struct {
+    float org_x, org_y, org_z, tnear;
+    float dir_x, dir_y, dir_z, time;
+    float tfar;
+    unsigned int mask, id, flags;
+} RTCRay;
+
+typedef struct {
+    float Ng_x, Ng_y, Ng_z, u, v;
+    unsigned int primID, geomID;
+    unsigned int instID[1];
+    unsigned int spare[4]; /* instPrimID where the library has it */
+} RTCHit;
+
+typedef struct {
+    _Alignas(16) RTCRay ray;
+    RTCHit hit;
+} RTCRayHit;
+
+typedef struct {
+    float lower_x, lower_y, lower_z, align0;
+    float upper_x, upper_y, upper_z, align1;
+} RTCBounds;
+
+typedef struct {
+    void *geometryUserPtr;
+    unsigned int primID;
+    unsigned int timeStep;
+    RTCBounds *bounds_o;
+} RTCBoundsFunctionArguments;
+
+typedef struct {
+    int *valid;
+    void *geometryUserPtr;
+    unsigned int primID;
+    void *context;
+    RTCRayHit *rayhit; /* N = 1: an RTCRayHitN of one ray has RTCRayHit's layout */
+    unsigned int N;
+    unsigned int geomID;
+} RTCIntersectFunctionNArguments;
+
+typedef struct {
+    int *valid;
+    void *geometryUserPtr;
+    unsigned int primID;
+    void *context;
+    RTCRay *ray;
+    unsigned int N;
+    unsigned int geomID;
+} RTCOccludedFunctionNArguments;
+
+typedef struct {
+    int *valid;
+    void *geometryUserPtr;
+    void *context;
+    RTCRay *ray; /* tfar holds the candidate's distance while the filter runs */
+    RTCHit *hit;
+    unsigned int N;
+} RTCFilterFunctionNArguments;
+
+typedef struct {
+    int flags;
+    unsigned int feature_mask;
+    void *context;
+    void *filter;
+    void *callback; /* intersect (or occluded) callback in arguments: unused */
+} RTCQueryArguments;   /* RTCIntersectArguments and RTCOccludedArguments share this layout */
+
+typedef void (*BoundsFn)(const RTCBoundsFunctionArguments *);
+typedef void (*IntersectFn)(const RTCIntersectFunctionNArguments *);
+typedef void (*OccludedFn)(const RTCOccludedFunctionNArguments *);
+typedef void (*FilterFn)(const RTCFilterFunctionNArguments *);
+
+RTCDevice rtcNewDevice(const char *config);
+void rtcReleaseDevice(RTCDevice device);
+int rtcGetDeviceError(RTCDevice device);
+RTCScene rtcNewScene(RTCDevice device);
+void rtcCommitScene(RTCScene scene);
+void rtcReleaseScene(RTCScene scene);
+void rtcSetSceneFlags(RTCScene scene, int flags);
+RTCGeometry rtcNewGeometry(RTCDevice device, int type);
+void *rtcSetNewGeometryBuffer(RTCGeometry geometry, int type, unsigned int slot, int format,
+                              size_t byteStride, size_t itemCount);
+void rtcSetGeometryUserPrimitiveCount(RTCGeometry geometry, unsigned int count);
+void rtcSetGeometryUserData(RTCGeometry geometry, void *ptr);
+void rtcSetGeometryBoundsFunction(RTCGeometry geometry, BoundsFn bounds, void *userPtr);
+void rtcSetGeometryIntersectFunction(RTCGeometry geometry, IntersectFn intersect);
+void rtcSetGeometryOccludedFunction(RTCGeometry geometry, OccludedFn occluded);
+void rtcSetGeometryIntersectFilterFunction(RTCGeometry geometry, FilterFn filter);
+void rtcCommitGeometry(RTCGeometry geometry);
+unsigned int rtcAttachGeometry(RTCScene scene, RTCGeometry geometry);
+void rtcReleaseGeometry(RTCGeometry geometry);
+void rtcIntersect1(RTCScene scene, RTCRayHit *rayhit, RTCQueryArguments *args);
+void rtcOccluded1(RTCScene scene, RTCRay *ray, RTCQueryArguments *args);
+
+/* ---- the scene's tables (float64, normalised space; owned by the Python side) ---------------- */
+enum { MISS = 0, PLANE = 1, TRIANGLE = 2, SPHERE = 3, CONE = 4, POLYGON = 5 };
+
+typedef struct {
+    int64_t n_tri, n_sph, n_cone, n_poly;
+    const double *tri_v0, *tri_ng;                  /* (T, 3) */
+    const float *tri_vertices;                      /* (3T, 3) float32, corner by corner */
+    const double *sph_c, *sph_r;                    /* (S, 3), (S,) */
+    const double *cone_b, *cone_a, *cone_h, *cone_r0, *cone_s;
+    const double *poly_n, *poly_p;                  /* (P, 3) */
+    const int64_t *poly_axes;                       /* (P, 2) */
+    const double *ua, *va, *ub, *vb;                /* edge table */
+    const double *slab_v0, *slab_h;                 /* (P,) */
+    const int64_t *slab_n, *slab_base, *slab_start, *slab_edge;
+    const float *sph_box, *cone_box, *poly_box;     /* (k, 8): lo xyz, 0, hi xyz, 0 (padded) */
+} Tables;
+
+typedef struct {
+    Tables t;
+    RTCDevice device;
+    RTCScene scene;
+    int error;
+} World;
+
+/* One query's state. The Embree context comes first (Embree passes its address to callbacks),
+ * with room for any RTC_MAX_INSTANCE_LEVEL_COUNT = 1 layout. */
+typedef struct {
+    unsigned int embree_context[4];
+    const World *w;
+    double o[3], d[3];
+    int64_t origin; /* analytic id the ray leaves (-1: none), skipped when outward */
+    int outward;
+    double best;    /* closest: float64 t of the best hit so far; occluded: the segment's end */
+    int kind;
+    int64_t idx;
+    float u, v;
+    int64_t tests;  /* exact analytic tests run */
+} Query;
+
+/* ---- exact float64 tests: tracer/geometry/{sphere,cone,polygon}.py, operation for operation ---------------------- */
+static inline double dot3(const double *a, const double *b) {
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+static double sphere_t(const Tables *T, int64_t i, const double *o, const double *d) {
+    const double *c = T->sph_c + 3 * i;
+    double oc[3] = {o[0] - c[0], o[1] - c[1], o[2] - c[2]};
+    double b = dot3(oc, d);
+    double f[3] = {oc[0] - b * d[0], oc[1] - b * d[1], oc[2] - b * d[2]};
+    double r2 = T->sph_r[i] * T->sph_r[i];
+    double disc = r2 - dot3(f, f);
+    double cc = dot3(oc, oc) - r2;
+    if (!(disc >= 0.0)) return INFINITY;
+    double s = sqrt(disc);
+    double q = -b - copysign(s, b);
+    double t0 = q != 0.0 ? cc / q : 0.0;
+    double t1 = q;
+    double near = fmin(t0, t1), far = fmax(t0, t1);
+    return near > 0.0 ? near : (far > 0.0 ? far : INFINITY);
+}
+
+static double cone_t(const Tables *T, int64_t i, const double *o, const double *d) {
+    const double *base = T->cone_b + 3 * i, *ax = T->cone_a + 3 * i;
+    double height = T->cone_h[i], r0 = T->cone_r0[i], slope = T->cone_s[i];
+    double w[3] = {o[0] - base[0], o[1] - base[1], o[2] - base[2]};
+    double ws = dot3(w, ax), ds = dot3(d, ax);
+    double wp[3] = {w[0] - ws * ax[0], w[1] - ws * ax[1], w[2] - ws * ax[2]};
+    double dp[3] = {d[0] - ds * ax[0], d[1] - ds * ax[1], d[2] - ds * ax[2]};
+    double rw = r0 + slope * ws;
+    double a = dot3(dp, dp) - slope * slope * ds * ds;
+    double b = dot3(wp, dp) - slope * rw * ds;
+    double c = dot3(wp, wp) - rw * rw;
+    double disc = b * b - a * c;
+    double s = sqrt(fmax(disc, 0.0));
+    double q = -(b + copysign(s, b));
+    int linear = fabs(a) < 1e-14;
+    double t0 = linear ? -c / (2.0 * b) : q / a;
+    double t1 = linear ? INFINITY : c / q;
+    if (!isfinite(t0)) t0 = INFINITY;
+    if (!isfinite(t1)) t1 = INFINITY;
+    double near = fmin(t0, t1), far = fmax(t0, t1);
+    if (!(disc >= 0.0 || linear)) return INFINITY;
+    double best = INFINITY;
+    double cand[2] = {far, near}; /* near last so it wins when both are valid */
+    for (int k = 0; k < 2; k++) {
+        double sa = ws + cand[k] * ds;
+        if (cand[k] > 0.0 && sa >= 0.0 && sa <= height && isfinite(cand[k])) best = cand[k];
+    }
+    return best;
+}
+
+static double polygon_t(const Tables *T, int64_t i, const double *o, const double *d) {
+    const double *n = T->poly_n + 3 * i, *pt = T->poly_p + 3 * i;
+    double denom = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+    double w[3] = {pt[0] - o[0], pt[1] - o[1], pt[2] - o[2]};
+    double num = w[0] * n[0] + w[1] * n[1] + w[2] * n[2];
+    double t = num / denom;
+    if (!(denom != 0.0 && t > 0.0 && isfinite(t))) return INFINITY;
+    double p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
+    double pu = p[T->poly_axes[2 * i]], pv = p[T->poly_axes[2 * i + 1]];
+    double band_f = floor((pv - T->slab_v0[i]) / T->slab_h[i]);
+    double top = (double)(T->slab_n[i] - 1);
+    band_f = band_f < 0.0 ? 0.0 : (band_f > top ? top : band_f);
+    int64_t band = T->slab_base[i] + (int64_t)band_f;
+    int inside = 0;
+    for (int64_t e = T->slab_start[band]; e < T->slab_start[band + 1]; e++) {
+        int64_t k = T->slab_edge[e];
+        double ua = T->ua[k] - pu, ub = T->ub[k] - pu;
+        double va = T->va[k] - pv, vb = T->vb[k] - pv;
+        int straddle = (va >= 0.0) != (vb >= 0.0);
+        if (!straddle) continue;
+        int both_right = (ua > 0.0) && (ub > 0.0);
+        int one_right = (ua > 0.0) || (ub > 0.0);
+        double u_cross = ua - va * (ub - ua) / (vb - va);
+        inside ^= both_right || (one_right && u_cross > 0.0);
+    }
+    return inside ? t : INFINITY;
+}
+
+/* the analytic id of primitive i of a kind (the numpy path's numbering) */
+static inline int64_t analytic_id(const Tables *T, int kind, int64_t i) {
+    return kind == SPHERE ? i : kind == CONE ? T->n_sph + i : T->n_sph + T->n_cone + i;
+}
+
+/* Does a hit (t, kind, idx) beat the query's best? Nearest t; an exact tie (coplanar surfaces)
+ * goes to the lower (kind, index), so the answer never depends on Embree's traversal order. */
+static inline int beats(const Query *q, double t, int kind, int64_t idx) {
+    return t < q->best || (t == q->best && (kind < q->kind || (kind == q->kind && idx < q->idx)));
+}
+
+/* ---- Embree callbacks ---------------------------------------------------------------------- */
+static void box_bounds(const RTCBoundsFunctionArguments *a) {
+    const float *b = (const float *)a->geometryUserPtr + 8 * (size_t)a->primID;
+    memcpy(a->bounds_o, b, 8 * sizeof(float));
+}
+
+static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not cut it) */
+    float f = (float)t;
+    return (double)f < t ? nextafterf(f, INFINITY) : f;
+}
+
+#define ANALYTIC_CALLBACKS(NAME, KIND, TEST)                                                      \
+    static void NAME##_intersect(const RTCIntersectFunctionNArguments *a) {                     \
+        if (!a->valid[0]) return;                                                                \
+        Query *q = (Query *)a->context;                                                          \
+        const Tables *T = &q->w->t;                                                              \
+        int64_t i = a->primID;                                                                   \
+        if (q->outward && q->origin == analytic_id(T, KIND, i)) return;                          \
+        q->tests++;                                                                              \
+        double t = TEST(T, i, q->o, q->d);                                                       \
+        if (beats(q, t, KIND, i)) {                                                              \
+            q->best = t;                                                                         \
+            q->kind = KIND;                                                                      \
+            q->idx = i;                                                                          \
+            q->u = q->v = 0.0f;                                                                  \
+            a->rayhit->ray.tfar = f32_up(t);                                                     \
+            a->rayhit->hit.geomID = a->geomID;                                                   \
+            a->rayhit->hit.primID = a->primID;                                                   \
+        }                                                                                        \
+    }                                                                                            \
+    static void NAME##_occluded(const RTCOccludedFunctionNArguments *a) {                       \
+        if (!a->valid[0]) return;                                                                \
+        Query *q = (Query *)a->context;                                                          \
+        const Tables *T = &q->w->t;                                                              \
+        int64_t i = a->primID;                                                                   \
+        if (q->outward && q->origin == analytic_id(T, KIND, i)) return;                          \
+        q->tests++;                                                                              \
+        if (TEST(T, i, q->o, q->d) < q->best) a->ray->tfar = -INFINITY;                          \
+    }
+
+ANALYTIC_CALLBACKS(sphere, SPHERE, sphere_t)
+ANALYTIC_CALLBACKS(cone, CONE, cone_t)
+ANALYTIC_CALLBACKS(polygon, POLYGON, polygon_t)
+
+/* A triangle candidate (closest queries): its float64 t on the triangle's plane must beat the
+ * best so far; Embree's float32 t is kept where the plane gives none (Geometry._refine). */
+static void triangle_filter(const RTCFilterFunctionNArguments *a) {
+    if (!a->valid[0]) return;
+    Query *q = (Query *)a->context;
+    const Tables *T = &q->w->t;
+    int64_t f = a->hit->primID;
+    const double *v0 = T->tri_v0 + 3 * f, *ng = T->tri_ng + 3 * f;
+    double w[3] = {v0[0] - q->o[0], v0[1] - q->o[1], v0[2] - q->o[2]};
+    double t = dot3(w, ng) / dot3(q->d, ng);
+    if (!(isfinite(t) && t > 0.0)) t = (double)a->ray->tfar;
+    if (beats(q, t, TRIANGLE, f)) {
+        q->best = t;
+        q->kind = TRIANGLE;
+        q->idx = f;
+        q->u = a->hit->u;
+        q->v = a->hit->v;
+    } else {
+        a->valid[0] = 0;
+    }
+}
+
+/* ---- building --------------------------------------------------------------------------------- */
+static void add_user(World *W, int64_t count, const float *boxes, IntersectFn isect,
+                     OccludedFn occl) {
+    if (count == 0) return;
+    RTCGeometry g = rtcNewGeometry(W->device, RTC_GEOMETRY_TYPE_USER);
+    rtcSetGeometryUserPrimitiveCount(g, (unsigned int)count);
+    rtcSetGeometryUserData(g, (void *)boxes);
+    rtcSetGeometryBoundsFunction(g, box_bounds, NULL);
+    rtcSetGeometryIntersectFunction(g, isect);
+    rtcSetGeometryOccludedFunction(g, occl);
+    rtcCommitGeometry(g);
+    rtcAttachGeometry(W->scene, g);
+    rtcReleaseGeometry(g);
+}
+
+/* A World over the tables (copied; the arrays they point to must outlive it), or NULL. */
+World *rf_world_new(const Tables *tables, const char *config) {
+    World *W = calloc(1, sizeof(World));
+    if (!W) return NULL;
+    W->t = *tables;
+    W->device = rtcNewDevice(config);
+    if (!W->device) {
+        free(W);
+        return NULL;
+    }
+    W->scene = rtcNewScene(W->device);
+    rtcSetSceneFlags(W->scene, RTC_SCENE_FLAG_ROBUST); /* watertight triangles, as embreex */
+    const Tables *T = &W->t;
+    if (T->n_tri) {
+        RTCGeometry g = rtcNewGeometry(W->device, RTC_GEOMETRY_TYPE_TRIANGLE);
+        float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                            3 * sizeof(float), (size_t)(3 * T->n_tri));
+        unsigned int *ib = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                                   3 * sizeof(unsigned int), (size_t)T->n_tri);
+        if (vb && ib) {
+            memcpy(vb, T->tri_vertices, (size_t)(9 * T->n_tri) * sizeof(float));
+            for (int64_t k = 0; k < 3 * T->n_tri; k++) ib[k] = (unsigned int)k;
+        }
+        rtcSetGeometryIntersectFilterFunction(g, triangle_filter);
+        rtcCommitGeometry(g);
+        rtcAttachGeometry(W->scene, g);
+        rtcReleaseGeometry(g);
+    }
+    add_user(W, T->n_sph, T->sph_box, sphere_intersect, sphere_occluded);
+    add_user(W, T->n_cone, T->cone_box, cone_intersect, cone_occluded);
+    add_user(W, T->n_poly, T->poly_box, polygon_intersect, polygon_occluded);
+    rtcCommitScene(W->scene);
+    W->error = rtcGetDeviceError(W->device);
+    return W;
+}
+
+int rf_world_error(const World *W) { return W->error; }
+
+void rf_world_free(World *W) {
+    if (!W) return;
+    rtcReleaseScene(W->scene);
+    rtcReleaseDevice(W->device);
+    free(W);
+}
+
+static inline void start_query(Query *q, const World *W, const double *o, const double *d,
+                               int64_t k, const int64_t *origin, const uint8_t *outward) {
+    memset(q->embree_context, 0xff, sizeof q->embree_context); /* no instance on the stack */
+    q->w = W;
+    for (int j = 0; j < 3; j++) {
+        q->o[j] = o[3 * k + j];
+        q->d[j] = d[3 * k + j];
+    }
+    q->origin = origin ? origin[k] : -1;
+    q->outward = outward ? outward[k] : 0;
+}
+
+static inline void fill_ray(RTCRay *r, const Query *q, float tfar, int64_t k) {
+    r->org_x = (float)q->o[0];
+    r->org_y = (float)q->o[1];
+    r->org_z = (float)q->o[2];
+    r->tnear = 0.0f;
+    r->dir_x = (float)q->d[0];
+    r->dir_y = (float)q->d[1];
+    r->dir_z = (float)q->d[2];
+    r->time = 0.0f;
+    r->tfar = tfar;
+    r->mask = 0xffffffffu;
+    r->id = (unsigned int)k;
+    r->flags = 0;
+}
+
+static inline float f32_limit(double t) { return t < 3.0e38 ? (float)t : 3.0e38f; }
+
+/* Nearest hit of n rays beyond what (t, kind, idx) already hold (the planes'): rows improve in
+ * place; u, v are set for triangle hits. Returns the number of exact analytic tests run. */
+int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
+                   const int64_t *origin, const uint8_t *outward, double *t, int8_t *kind,
+                   int64_t *idx, double *u, double *v) {
+    RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, NULL, NULL, NULL};
+    Query q;
+    RTCRayHit rh;
+    int64_t tests = 0;
+    for (int64_t k = 0; k < n; k++) {
+        start_query(&q, W, o, d, k, origin, outward);
+        q.best = t[k];
+        q.kind = kind[k];
+        q.idx = idx[k];
+        q.u = q.v = 0.0f;
+        q.tests = 0;
+        fill_ray(&rh.ray, &q, f32_limit(t[k]), k);
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        args.context = &q;
+        rtcIntersect1(W->scene, &rh, &args);
+        tests += q.tests;
+        if (q.kind != kind[k] || q.idx != idx[k]) {
+            t[k] = q.best;
+            kind[k] = (int8_t)q.kind;
+            idx[k] = q.idx;
+            u[k] = q.u;
+            v[k] = q.v;
+        }
+    }
+    return tests;
+}
+
+/* blocked[k] |= anything on o + t·d for 0 < t < dist[k] (rows already blocked are skipped).
+ * Returns the number of exact analytic tests run. */
+int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
+                    const double *dist, const int64_t *origin, const uint8_t *outward,
+                    uint8_t *blocked) {
+    RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, NULL, NULL, NULL};
+    Query q;
+    _Alignas(16) RTCRay ray;
+    int64_t tests = 0;
+    for (int64_t k = 0; k < n; k++) {
+        if (blocked[k]) continue;
+        start_query(&q, W, o, d, k, origin, outward);
+        q.best = dist[k];
+        q.tests = 0;
+        fill_ray(&ray, &q, f32_limit(dist[k]), k);
+        args.context = &q;
+        rtcOccluded1(W->scene, &ray, &args);
+        tests += q.tests;
+        if (ray.tfar == -INFINITY) blocked[k] = 1;
+    }
+    return tests;
+}
