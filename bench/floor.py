@@ -2,8 +2,10 @@
 
 In this one process: build the World of the seeds workload, render it tile by tile (64x64) with
 `world.geometry.record = []`, and after each tile replay the recorded rays (the rays the tracer
-asked about, before its hull re-trace loop) through a single embreex scene holding every triangle
-Embree sees in that World: the exact triangles and all the hull faces. One Embree call per batch
+asked about) through a single embreex scene holding every triangle the numpy hull walk's World
+gives Embree: the exact triangles and all the hull faces (built with RAYFARM_KERNEL=numpy; the
+World that renders is whichever RAYFARM_KERNEL gives, the native kernel by default, which has no
+hull faces but traces the same rays). One Embree call per batch
 of logical rays, each ray once: `run(o, d, output=1)` for closest-hit rays, `run(o, d, dists=tmax,
 query="OCCLUDED")` for shadow rays. Only those calls are timed; the render_tile calls are timed
 separately in the same loop (the replay is not in them).
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 import time
 from collections.abc import Iterator
@@ -75,12 +78,23 @@ def keeping_meshes() -> Iterator[None]:
         world_mod.EmbreeMesh = saved
 
 
-def build_world(scene: Any) -> tuple[world_mod.World, float]:
-    """World(scene) with meshes that keep their arrays, and the seconds it took."""
-    with keeping_meshes():
-        t0 = time.perf_counter()
-        world = world_mod.World(scene)
-        return world, time.perf_counter() - t0
+def build_world(scene: Any, kernel: str | None = None) -> tuple[world_mod.World, float]:
+    """World(scene) with meshes that keep their arrays, and the seconds it took; `kernel` sets
+    RAYFARM_KERNEL for the build (None: as the environment has it)."""
+    saved = os.environ.get("RAYFARM_KERNEL")
+    if kernel is not None:
+        os.environ["RAYFARM_KERNEL"] = kernel
+    try:
+        with keeping_meshes():
+            t0 = time.perf_counter()
+            world = world_mod.World(scene)
+            return world, time.perf_counter() - t0
+    finally:
+        if kernel is not None:
+            if saved is None:
+                os.environ.pop("RAYFARM_KERNEL", None)
+            else:
+                os.environ["RAYFARM_KERNEL"] = saved
 
 
 def world_meshes(world: world_mod.World) -> list[tuple[str, np.ndarray, np.ndarray]]:
@@ -149,14 +163,20 @@ def neighbour_stats(geo: Any) -> tuple[float, int] | None:
     if start is None or geo.n_spheres == 0:
         return None
     cnt = np.diff(np.asarray(start))[: geo.n_spheres]
+    if cnt.size == 0:  # no neighbour lists (the native kernel)
+        return None
     return float(cnt.mean()), int(cnt.max())
 
 
 # --- the measurement ----------------------------------------------------------------------------
 def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
     """Render a loaded tracer Scene tile by tile, replaying each tile's rays; the numbers."""
+    # the floor scene: the numpy walk's Embree mesh (exact triangles and hull faces), whichever
+    # hits stage renders (the native kernel has no hull faces to give it)
+    hull_world, _ = build_world(scene, "numpy")
+    floor, _mesh, faces = floor_scene(hull_world)
+    del hull_world
     world, build_s = build_world(scene)
-    floor, _mesh, faces = floor_scene(world)
     geo = world.geometry
     geo.counters.__init__()
     upfront = count_upfront(geo)
@@ -221,6 +241,7 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
         "hull_step_limit": c.hull_step_limit,
         "outside_embree_share": 1.0 - c.embree_s / render_s if render_s > 0 else None,
         "tracer_stats": stats,
+        "kernel": type(geo).__name__,
     }
 
 
@@ -244,7 +265,10 @@ def print_floor(r: dict[str, Any]) -> None:
         f"\nEmbree floor: seeds workload at {r['width']}x{r['height']}, spp {r['spp']}, "
         f"depth {r['max_depth']}, one process, {r['tile']}x{r['tile']} tiles"
     )
-    print(f"  floor scene: {faces} triangles; World build {r['build_s']:.2f} s")
+    print(
+        f"  floor scene: {faces} triangles; World build {r['build_s']:.2f} s "
+        f"({r.get('kernel', 'Geometry')})"
+    )
     rows = [
         ("logical rays, closest", f"{r['rays_closest']:,}"),
         ("logical rays, occluded", f"{r['rays_occluded']:,}"),

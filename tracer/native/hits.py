@@ -2,7 +2,7 @@
 
 Same tables, same answers as tracer/intersect.py's Geometry (the numpy hull walk), from one
 Embree scene holding the exact triangles and every analytic primitive as user geometry: no hulls,
-no walk, no neighbour lists. Planes stay in numpy (a handful of infinite surfaces, no BVH).
+no walk, no neighbour lists. Planes (a handful of infinite surfaces) are tested before Embree.
 """
 
 from __future__ import annotations
@@ -23,13 +23,15 @@ BOX_PAD = 1e-5
 class _Tables(ctypes.Structure):
     """kernel.c's Tables, field for field."""
 
-    _fields_ = [(name, ctypes.c_int64) for name in ("n_tri", "n_sph", "n_cone", "n_poly")] + [
+    _fields_ = [
+        (name, ctypes.c_int64) for name in ("n_plane", "n_tri", "n_sph", "n_cone", "n_poly")
+    ] + [
         (name, ctypes.c_void_p)
         for name in (
-            "tri_v0", "tri_ng", "tri_vertices", "sph_c", "sph_r", "cone_b", "cone_a", "cone_h",
-            "cone_r0", "cone_s", "poly_n", "poly_p", "poly_axes", "ua", "va", "ub", "vb",
-            "slab_v0", "slab_h", "slab_n", "slab_base", "slab_start", "slab_edge", "sph_box",
-            "cone_box", "poly_box",
+            "plane_p", "plane_n", "tri_v0", "tri_ng", "tri_vertices", "sph_c", "sph_r",
+            "cone_b", "cone_a", "cone_h", "cone_r0", "cone_s", "poly_n", "poly_p", "poly_axes",
+            "ua", "va", "ub", "vb", "slab_v0", "slab_h", "slab_n", "slab_base", "slab_start",
+            "slab_edge", "sph_box", "cone_box", "poly_box",
         )
     ]  # fmt: skip
 
@@ -76,6 +78,7 @@ class NativeGeometry(Geometry):
         else:
             plo = phi = np.zeros((0, 3))
         keep = dict(
+            plane_p=f64(self.plane_point), plane_n=f64(self.plane_normal),
             tri_v0=f64(self.tri_v0), tri_ng=f64(self.tri_ng),
             tri_vertices=np.ascontiguousarray(corners.reshape(-1, 3), np.float32),
             sph_c=f64(self.sph_center), sph_r=f64(self.sph_radius),
@@ -92,7 +95,8 @@ class NativeGeometry(Geometry):
             poly_box=boxes(plo, phi),
         )  # fmt: skip
         tables = _Tables(
-            len(self.tri_v0), self.n_spheres, self.n_cones, len(p.edge_count),
+            len(self.plane_point), len(self.tri_v0), self.n_spheres, self.n_cones,
+            len(p.edge_count),
             **{name: a.ctypes.data for name, a in keep.items()},
         )  # fmt: skip
         self._keep = (keep, tables)
@@ -119,9 +123,7 @@ class NativeGeometry(Geometry):
         n = len(o)
         if self.record is not None:
             self.record.append(("closest", o.astype(np.float32), d.astype(np.float32), None))
-        h = Hits(np.full(n, np.inf), np.zeros(n, np.int8), np.full(n, -1, np.int64),
-                 np.zeros(n), np.zeros(n))  # fmt: skip
-        self._planes(o, d, h)
+        h = Hits(*(np.empty(n, t) for t in (np.float64, np.int8, np.int64, np.float64, np.float64)))
         o, d, origin = _c64(o), _c64(d), np.ascontiguousarray(origin, np.int64)
         out = None if outward is None else np.ascontiguousarray(outward, np.bool_)
         start = time.perf_counter()
@@ -147,9 +149,7 @@ class NativeGeometry(Geometry):
         if self.record is not None:
             self.record.append(("occluded", o.astype(np.float32), d.astype(np.float32),
                                 dist.astype(np.float32)))  # fmt: skip
-        blocked = np.zeros(n, bool)
-        for j in range(len(self.plane_point)):
-            blocked |= self._plane_t(j, o, d) < dist
+        blocked = np.empty(n, bool)
         o, d, dist = _c64(o), _c64(d), _c64(dist)
         origin = np.ascontiguousarray(origin, np.int64)
         out = None if outward is None else np.ascontiguousarray(outward, np.bool_)
@@ -160,11 +160,6 @@ class NativeGeometry(Geometry):
         )  # fmt: skip
         self._count(n, tests, start)
         return blocked
-
-    def _plane_t(self, j: int, o: np.ndarray, d: np.ndarray) -> np.ndarray:
-        from ..geometry import plane
-
-        return plane.intersect(self.plane_point[j], self.plane_normal[j], o, d)
 
     def _count(self, n: int, tests: int, start: float) -> None:
         c = self.counters

@@ -133,7 +133,8 @@ void rtcOccluded1(RTCScene scene, RTCRay *ray, RTCQueryArguments *args);
 enum { MISS = 0, PLANE = 1, TRIANGLE = 2, SPHERE = 3, CONE = 4, POLYGON = 5 };
 
 typedef struct {
-    int64_t n_tri, n_sph, n_cone, n_poly;
+    int64_t n_plane, n_tri, n_sph, n_cone, n_poly;
+    const double *plane_p, *plane_n;                /* (P, 3): point, unit normal */
     const double *tri_v0, *tri_ng;                  /* (T, 3) */
     const float *tri_vertices;                      /* (3T, 3) float32, corner by corner */
     const double *sph_c, *sph_r;                    /* (S, 3), (S,) */
@@ -171,6 +172,15 @@ typedef struct {
 /* ---- exact float64 tests: tracer/geometry/{sphere,cone,polygon}.py, operation for operation ---------------------- */
 static inline double dot3(const double *a, const double *b) {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+static double plane_t(const Tables *T, int64_t j, const double *o, const double *d) {
+    const double *n = T->plane_n + 3 * j, *pt = T->plane_p + 3 * j;
+    double denom = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+    double w[3] = {pt[0] - o[0], pt[1] - o[1], pt[2] - o[2]};
+    double num = w[0] * n[0] + w[1] * n[1] + w[2] * n[2];
+    double t = num / denom;
+    return (denom != 0.0 && t > 0.0) ? t : INFINITY;
 }
 
 static double sphere_t(const Tables *T, int64_t i, const double *o, const double *d) {
@@ -414,8 +424,9 @@ static inline void fill_ray(RTCRay *r, const Query *q, float tfar, int64_t k) {
 
 static inline float f32_limit(double t) { return t < 3.0e38 ? (float)t : 3.0e38f; }
 
-/* Nearest hit of n rays beyond what (t, kind, idx) already hold (the planes'): rows improve in
- * place; u, v are set for triangle hits. Returns the number of exact analytic tests run. */
+/* Nearest hit of n rays, planes first (the first of equal t wins, as Geometry._planes), into
+ * t, kind, idx (inf, MISS, -1 where nothing is hit); u, v for triangle hits (else 0). Returns
+ * the number of exact analytic tests run. */
 int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
                    const int64_t *origin, const uint8_t *outward, double *t, int8_t *kind,
                    int64_t *idx, double *u, double *v) {
@@ -425,31 +436,37 @@ int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
     int64_t tests = 0;
     for (int64_t k = 0; k < n; k++) {
         start_query(&q, W, o, d, k, origin, outward);
-        q.best = t[k];
-        q.kind = kind[k];
-        q.idx = idx[k];
+        q.best = INFINITY;
+        q.kind = MISS;
+        q.idx = -1;
+        for (int64_t j = 0; j < W->t.n_plane; j++) {
+            double tp = plane_t(&W->t, j, q.o, q.d);
+            if (tp < q.best) {
+                q.best = tp;
+                q.kind = PLANE;
+                q.idx = j;
+            }
+        }
         q.u = q.v = 0.0f;
         q.tests = 0;
-        fill_ray(&rh.ray, &q, f32_limit(t[k]), k);
+        fill_ray(&rh.ray, &q, f32_limit(q.best), k);
         rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
         rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
         rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
         args.context = &q;
         rtcIntersect1(W->scene, &rh, &args);
         tests += q.tests;
-        if (q.kind != kind[k] || q.idx != idx[k]) {
-            t[k] = q.best;
-            kind[k] = (int8_t)q.kind;
-            idx[k] = q.idx;
-            u[k] = q.u;
-            v[k] = q.v;
-        }
+        t[k] = q.best;
+        kind[k] = (int8_t)q.kind;
+        idx[k] = q.idx;
+        u[k] = q.u;
+        v[k] = q.v;
     }
     return tests;
 }
 
-/* blocked[k] |= anything on o + t·d for 0 < t < dist[k] (rows already blocked are skipped).
- * Returns the number of exact analytic tests run. */
+/* blocked[k] = anything on o + t·d for 0 < t < dist[k], planes first. Returns the number of
+ * exact analytic tests run. */
 int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
                     const double *dist, const int64_t *origin, const uint8_t *outward,
                     uint8_t *blocked) {
@@ -458,8 +475,11 @@ int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
     _Alignas(16) RTCRay ray;
     int64_t tests = 0;
     for (int64_t k = 0; k < n; k++) {
-        if (blocked[k]) continue;
         start_query(&q, W, o, d, k, origin, outward);
+        blocked[k] = 0;
+        for (int64_t j = 0; j < W->t.n_plane && !blocked[k]; j++)
+            blocked[k] = plane_t(&W->t, j, q.o, q.d) < dist[k];
+        if (blocked[k]) continue;
         q.best = dist[k];
         q.tests = 0;
         fill_ray(&ray, &q, f32_limit(dist[k]), k);
