@@ -12,8 +12,15 @@
 FROM python:3.11.13-slim-bookworm AS build
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1
+# A C compiler for the native hits stage (tracer/native/kernel.c), built below; not in the
+# runtime image (Debian's own gcc and libc6-dev of the pinned base: versions follow it)
+# hadolint ignore=DL3008
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends gcc libc6-dev \
+    && rm -rf /var/lib/apt/lists/*
 RUN python -m venv /opt/venv
-ENV PATH=/opt/venv/bin:$PATH
+ENV PATH=/opt/venv/bin:$PATH \
+    RAYFARM_NATIVE_CACHE=/opt/venv/rayfarm-native
 WORKDIR /src
 # The dependencies alone, read from pyproject.toml: this layer is rebuilt when they change, not
 # on every edit of the code (every dependency has a manylinux x86_64 wheel: no compiler needed).
@@ -25,8 +32,11 @@ COPY README.md ./
 COPY tracer/ tracer/
 COPY worker/ worker/
 COPY service/ service/
+# The native kernel, compiled against the venv's embreex into the venv (which the runtime stage
+# copies whole, at the same path): workers there need no compiler.
 RUN pip install --no-cache-dir --no-deps . \
-    && rayfarm --help > /dev/null
+    && rayfarm --help > /dev/null \
+    && python -c "from tracer import native; print(native.build())"
 
 # -- runtime: the venv and the health check, as an unprivileged user ----------------------------
 FROM python:3.11.13-slim-bookworm AS runtime
@@ -40,6 +50,7 @@ RUN groupadd --system --gid 10001 rayfarm \
 COPY --from=build /opt/venv /opt/venv
 COPY deploy/healthcheck.py /opt/rayfarm/healthcheck.py
 ENV PATH=/opt/venv/bin:$PATH \
+    RAYFARM_NATIVE_CACHE=/opt/venv/rayfarm-native \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     RAYFARM_DATA=/var/lib/rayfarm

@@ -210,3 +210,15 @@ def test_a_compiler_error_is_reported_with_its_message(monkeypatch, tmp_path):
     with pytest.raises(RuntimeError, match="this compiler says no"):
         native.build(compiler=str(cc))
     assert not list((tmp_path / "cache").glob("*.so"))  # nothing half-written is cached
+
+
+@needs_native
+def test_a_prebuilt_kernel_needs_no_compiler(monkeypatch, tmp_path):
+    """The cache key is the source, the library and the flags, not the compiler: a cache built
+    elsewhere (the container image's build stage) serves a machine that has no compiler."""
+    monkeypatch.setenv("RAYFARM_NATIVE_CACHE", str(tmp_path))
+    built = native.build()
+    assert built.parent == tmp_path
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
+    assert native.build() == built

@@ -2,7 +2,7 @@
 
 kernel.c links the libembree4 that the embreex wheel ships (the same library embreex uses; the
 wheel has no headers, so kernel.c declares the part of Embree's C API it calls). It is compiled
-once per source, compiler and library into a cache directory (``$RAYFARM_NATIVE_CACHE``, else
+once per source, library and flags into a cache directory (``$RAYFARM_NATIVE_CACHE``, else
 ``~/.cache/rayfarm/native``) by a write-then-rename, so processes racing to build it are safe.
 
 ``RAYFARM_KERNEL`` chooses the hits stage: ``auto`` (default: native where it builds, else the
@@ -54,21 +54,22 @@ def mode() -> str:
 
 def build(compiler: str | None = None) -> Path:
     """Compile kernel.c against embreex's libembree4 (if not cached); the shared object's path.
-    Raises RuntimeError naming what is missing or what the compiler said."""
+    The cache key is the source, the library and the flags, so a prebuilt cache (a container
+    image's) serves a machine without a compiler. Raises RuntimeError naming what is missing or
+    what the compiler said."""
+    lib = embree_library()
+    if lib is None:
+        raise RuntimeError("embreex ships no libembree4 shared library here")
+    source = SOURCE.read_bytes()
+    key = hashlib.sha256(b"\0".join([source, str(lib).encode(), " ".join(CFLAGS).encode()]))
+    out = cache_dir() / f"rayfarm-kernel-{key.hexdigest()[:16]}.so"
+    if out.exists():
+        return out
     cc = compiler or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if not cc:
         raise RuntimeError("no C compiler (cc or gcc) on PATH")
     if shutil.which(cc) is None:
         raise RuntimeError(f"the C compiler {cc!r} was not found")
-    lib = embree_library()
-    if lib is None:
-        raise RuntimeError("embreex ships no libembree4 shared library here")
-    source = SOURCE.read_bytes()
-    key = hashlib.sha256(b"\0".join([source, cc.encode(), str(lib).encode(),
-                                     " ".join(CFLAGS).encode()])).hexdigest()[:16]  # fmt: skip
-    out = cache_dir() / f"rayfarm-kernel-{key}.so"
-    if out.exists():
-        return out
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
     os.close(fd)
