@@ -1,4 +1,4 @@
-"""Hull options: how finely to tessellate the Embree hulls around spheres.
+"""Hull options: how finely to tessellate the Embree hulls around spheres (the numpy hits stage).
 
 tracer/geometry/proxies.py's SPHERE_SUBDIVISIONS (read when a World is built) sets the icosphere
 level of every sphere's hull: 0 -> 20 faces, 1 -> 80 (the default), 2 -> 320. A finer hull hugs
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -49,15 +50,21 @@ def icosphere_faces(level: int) -> int:
 
 
 def measure_level(scene: Any, level: int, tile: int = TILE) -> tuple[dict[str, Any], np.ndarray]:
-    """Build and render `scene` with SPHERE_SUBDIVISIONS = level; (numbers, image)."""
-    saved = proxies.SPHERE_SUBDIVISIONS
+    """Build and render `scene` with SPHERE_SUBDIVISIONS = level; (numbers, image). Hulls are
+    the numpy hits stage's, so the World is built with RAYFARM_KERNEL=numpy."""
+    saved = proxies.SPHERE_SUBDIVISIONS, os.environ.get("RAYFARM_KERNEL")
     proxies.SPHERE_SUBDIVISIONS = level
+    os.environ["RAYFARM_KERNEL"] = "numpy"
     try:
         t0 = time.perf_counter()
         world = World(scene)
         build_s = time.perf_counter() - t0
     finally:
-        proxies.SPHERE_SUBDIVISIONS = saved
+        proxies.SPHERE_SUBDIVISIONS = saved[0]
+        if saved[1] is None:
+            os.environ.pop("RAYFARM_KERNEL", None)
+        else:
+            os.environ["RAYFARM_KERNEL"] = saved[1]
     geo = world.geometry
     geo.counters.__init__()
     upfront = count_upfront(geo)
