@@ -1,14 +1,14 @@
 """The Embree floor: rayfarm's logical rays replayed through one plain Embree scene, no shading.
 
-In this one process: build the World of the seeds workload, render it tile by tile (64x64) with
-`world.geometry.record = []`, and after each tile replay the recorded rays (the rays the tracer
-asked about) through a single embreex scene holding every triangle the numpy hull walk's World
-gives Embree: the exact triangles and all the hull faces (built with RAYFARM_KERNEL=numpy; the
-World that renders is whichever RAYFARM_KERNEL gives, the native kernel by default, which has no
-hull faces but traces the same rays). One Embree call per batch
-of logical rays, each ray once: `run(o, d, output=1)` for closest-hit rays, `run(o, d, dists=tmax,
-query="OCCLUDED")` for shadow rays. Only those calls are timed; the render_tile calls are timed
-separately in the same loop (the replay is not in them).
+In this one process: build the World of the seeds workload, render it tile by tile (64x64), and
+after each tile render it again with `world.geometry.record = []` (untimed) and replay the
+recorded rays (the rays the tracer asked about) through a single embreex scene holding every
+triangle the numpy hull walk's World gives Embree: the exact triangles and all the hull faces
+(built with RAYFARM_KERNEL=numpy; the World that renders is whichever RAYFARM_KERNEL gives, the
+native kernel by default, which has no hull faces but traces the same rays). One Embree call per
+batch of logical rays, each ray once: `run(o, d, output=1)` for closest-hit rays, `run(o, d,
+dists=tmax, query="OCCLUDED")` for shadow rays. Only those calls are timed; the first render of
+each tile is timed separately in the same loop (neither the recording nor the replay is in it).
 
     python bench/floor.py                  # 640x512, spp 10 (a quarter of the workload's pixels)
     python bench/floor.py --full           # 1280x1024, spp 10 (the workload itself)
@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import os
 import sys
 import time
@@ -186,10 +187,15 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
     f32_max = accel.F32_MAX
     try:
         for rect in tile_grid(world.width, world.height, tile):
-            geo.record = []
             t0 = time.perf_counter()
             render_tile(world, rect, stats)
             render_s += time.perf_counter() - t0
+            # the same tile again, untimed, recording its rays (recording copies every batch,
+            # and the native kernel's fused shading needs the unfused path to expose them)
+            counted = copy.copy(geo.counters)
+            geo.record = []
+            render_tile(world, rect, new_stats())
+            geo.counters = counted
             for kind, o, d, tmax in geo.record:
                 if len(o) == 0:
                     continue
@@ -209,7 +215,7 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
                     n_occluded += len(o)
                     occluded_hits += int(np.count_nonzero(res >= 0))
                 floor_s += dt
-            geo.record = []
+            geo.record = None  # the next tile's timed render records nothing
     finally:
         geo.record = None
     c = geo.counters
@@ -281,7 +287,7 @@ def print_floor(r: dict[str, Any]) -> None:
         ("rayfarm render, 1 process (s)", f"{r['render_s']:.2f}"),
         ("  rayfarm Mrays/s", f"{r['rays_total'] / r['render_s'] / 1e6:.2f}"),
         ("ratio rayfarm / floor (target <= 3)", f"{r['ratio']:.2f}"),
-        ("tracer embree_s (s)", f"{r['embree_s']:.2f}"),
+        ("tracer embree_s (s; native: the kernel's calls)", f"{r['embree_s']:.2f}"),
         ("tracer embree_rays", f"{r['embree_rays']:,}"),
         ("  embree_rays / logical ray", f"{r['embree_rays'] / r['rays_total']:.2f}"),
         ("  tracer embree_s / floor", f"{r['embree_s'] / r['floor_s']:.2f}"),

@@ -798,11 +798,14 @@ def test_healthcheck_worker_heartbeat(redis_server, redis_client, tmp_path):
     state = ["--state-dir", str(tmp_path)]
     rc, out = healthcheck("worker", "--name", "w-1", *state, url=url)
     assert rc == 1 and "no heartbeat" in out, out
-    q.heartbeat("w-1", {"current": "", "tiles_done": 0}, ttl_s=0.6)
+    q.heartbeat("w-1", {"current": "", "tiles_done": 0}, ttl_s=30)
     rc, out = healthcheck("worker", *state, url=url, RAYFARM_WORKER_NAME="w-1")
     assert rc == 0 and "w-1 alive" in out, out
     assert healthcheck("worker", "--ready", "--name", "w-1", *state, url=url)[0] == 0
-    time.sleep(0.7)  # the TTL runs out: the worker is dead as far as the farm knows
+    # a short TTL that runs out: the worker is dead as far as the farm knows (the alive checks
+    # above have a long one: each check is a Python start-up, 0.3 s or more on a loaded machine)
+    q.heartbeat("w-1", {"current": "", "tiles_done": 0}, ttl_s=0.3)
+    time.sleep(0.5)
     assert healthcheck("worker", "--name", "w-1", *state, url=url)[0] == 1
     # no name: the worker's default id is <hostname>-<pid>
     q.heartbeat(f"{socket.gethostname()}-4242", {"current": ""}, ttl_s=30)

@@ -222,3 +222,45 @@ def test_a_prebuilt_kernel_needs_no_compiler(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
     assert native.build() == built
+
+
+@needs_native
+def test_the_fused_shading_is_the_numpy_shading(monkeypatch):
+    """NativeGeometry.shade (shading.local in C, shadow rays cast from C) against
+    shading.local_arrays on every first hit of 20,000 rays, three lights and materials with and
+    without diffuse and specular terms: the same shadow-ray count and the same radiance, to the
+    last bit except where pow differs (numpy's `**` is AVX-512 SVML on this CPU, libm's pow in C:
+    both within an ulp of the exact power: measured 4.4e-16 relative at most, 1e-14 bounds it)."""
+    doc = random_doc()
+    doc["lights"] = [{"type": "point", "position": [3, 4, 5], "color": [0.8, 0.7, 0.6]},
+                     {"type": "point", "position": [-4, 1, -2], "color": [0.3, 0.3, 0.4]},
+                     {"type": "point", "position": [0.3, 0.3, 0.3]}]  # fmt: skip
+    doc["materials"] = {
+        "m": {"color": [0.6, 0.5, 0.4], "ka": 0.1, "kd": 0.7, "ks": 0.3, "shininess": 40},
+        "shiny": {"color": [0.2, 0.2, 0.2], "kd": 0.1, "ks": 0.9, "shininess": 213.5},
+        "dark": {"color": [0.5, 0.5, 0.5], "ka": 0.3, "kd": 0.0, "ks": 0.0},
+    }
+    for i, obj in enumerate(doc["objects"]):
+        obj["material"] = ("m", "shiny", "dark")[i % 3]
+    world = build(doc, "native", monkeypatch)
+    geo = world.geometry
+    rng = np.random.default_rng(5)
+    o = world.to_local(rng.uniform(-3, 3, (20_000, 3)))
+    d = rng.normal(size=(len(o), 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    h = geo.closest(o, d, np.full(len(o), -1))
+    rows = np.flatnonzero(h.kind != 0)
+    s = world.surface(h, rows, o[rows], d[rows])
+    dh = d[rows]
+    nf = s.ns * np.where((s.ns * dh).sum(axis=1) > 0.0, -1.0, 1.0)[:, None]
+    color = shading.surface_color(world, s.mat, s.p)
+    fused_stats, array_stats = {"shadow": 0}, {"shadow": 0}
+    fused = geo.shade(world, s, nf, dh, color, fused_stats)
+    arrays = shading.local_arrays(world, s, nf, dh, color, array_stats)
+    assert fused_stats == array_stats and array_stats["shadow"] > 20_000
+    np.testing.assert_allclose(fused, arrays, rtol=1e-14, atol=0)
+    assert (fused == arrays).all(axis=1).mean() > 0.99  # measured: 99.9 %
+    assert shading.local(world, s, nf, dh, color, {"shadow": 0}) is not None
+    geo.record = []  # while rays are recorded the arrays path runs (its rays are kept)
+    np.testing.assert_array_equal(shading.local(world, s, nf, dh, color, {"shadow": 0}), arrays)
+    assert any(kind == "occluded" for kind, *_ in geo.record)

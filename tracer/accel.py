@@ -34,7 +34,7 @@ class Counters:
     """Work done by one tracer, added up across calls (plain ints and floats)."""
 
     embree_rays: int = 0  # rays handed to Embree (hull restarts included)
-    embree_s: float = 0.0  # seconds inside Embree calls
+    embree_s: float = 0.0  # seconds inside Embree calls (native: kernel calls, fused shading too)
     hull_tests: int = 0  # exact primitive tests triggered by hull hits and neighbours
     upfront_tests: int = 0  # of which: hulls that may hold the ray's origin
     recheck_tests: int = 0  # and hulls that may hold the hit point (Geometry._recheck)

@@ -43,7 +43,17 @@ def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
 
     n: unit shading normal facing against the ray d. No shadow ray is cast toward a light behind
     the surface (N·L <= 0) or from a material with kd = ks = 0: such a light adds nothing.
-    R·V is evaluated as 2(N·L)(N·V) − L·V, the same quantity without building R."""
+    R·V is evaluated as 2(N·L)(N·V) − L·V, the same quantity without building R. Under the native
+    hits stage this runs fused in its kernel (NativeGeometry.shade), else as local_arrays."""
+    fused = getattr(world.geometry, "shade", None)
+    if fused is not None and world.geometry.record is None:  # the native kernel's (hits.py)
+        return fused(world, s, n, d, color, stats)
+    return local_arrays(world, s, n, d, color, stats)
+
+
+def local_arrays(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict):
+    """local() as numpy passes over the arrays, its shadow rays as one occlusion batch (the numpy
+    hits stage's shading, and the reference for the native kernel's fused one)."""
     from .world import SPAWN_EPS
 
     mats = world.materials

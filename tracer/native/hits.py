@@ -36,6 +36,16 @@ class _Tables(ctypes.Structure):
     ]  # fmt: skip
 
 
+class _Shading(ctypes.Structure):
+    """kernel.c's Shading, field for field."""
+
+    _fields_ = [
+        (name, ctypes.c_void_p)
+        for name in ("ka", "kd", "ks", "shininess", "ambient", "light_pos", "light_color")
+    ] + [("n_lights", ctypes.c_int64), ("spawn_eps", ctypes.c_double),
+         ("shadow_reach", ctypes.c_double)]  # fmt: skip
+
+
 def boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """(k, 8) float32 rows lo xyz, 0, hi xyz, 0 (Embree's RTCBounds), padded by BOX_PAD and
     rounded outward to float32."""
@@ -62,6 +72,7 @@ class NativeGeometry(Geometry):
     _lib = None
     _world = None
     _keep: tuple = ()
+    _shading: tuple | None = None  # (the World, its _Shading table, the arrays it points to)
 
     @classmethod
     def build(cls, geo: Geometry, lib, corners: np.ndarray, polygons: list) -> NativeGeometry:
@@ -161,11 +172,47 @@ class NativeGeometry(Geometry):
         self._count(n, tests, start)
         return blocked
 
+    def shade(self, world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict):
+        """shading.local, fused in the kernel (its shadow rays cast from C): the same operations
+        in the same order, but pow is libm's, which numpy's `**` may differ from in the last
+        bit. Not used while rays are being recorded (self.record), which needs the shadow rays
+        as arrays."""
+        if self._shading is None or self._shading[0] is not world:
+            self._shading = (world, *_shading_tables(world))
+        table = self._shading[1]
+        k = len(s.p)
+        out = np.empty((k, 3))
+        tests = ctypes.c_int64(0)
+        c64, i64 = _c64, (lambda a: np.ascontiguousarray(a, np.int64))  # noqa: E731
+        start = time.perf_counter()
+        shadows = self._lib.rf_local(
+            self._world, ctypes.byref(table), k, c64(s.p).ctypes.data, c64(s.ng).ctypes.data,
+            c64(n).ctypes.data, c64(d).ctypes.data, c64(color).ctypes.data,
+            i64(s.mat).ctypes.data, i64(s.prim).ctypes.data, out.ctypes.data, ctypes.byref(tests),
+        )  # fmt: skip
+        self._count(shadows, tests.value, start)
+        stats["shadow"] += shadows
+        return out
+
     def _count(self, n: int, tests: int, start: float) -> None:
         c = self.counters
         c.embree_s += time.perf_counter() - start
         c.embree_rays += n
         c.hull_tests += int(tests)
+
+
+def _shading_tables(world) -> tuple:
+    """(kernel.c's Shading for this World, the arrays it points to: keep them alive)."""
+    from ..shading import SHADOW_BIAS
+    from ..world import SPAWN_EPS
+
+    m = world.materials
+    arrays = [_c64(a) for a in (m.ka, m.kd, m.ks, m.shininess, world.ambient,
+                                world.light_pos.reshape(-1, 3),
+                                world.light_color.reshape(-1, 3))]  # fmt: skip
+    table = _Shading(*(a.ctypes.data for a in arrays), len(arrays[5]), SPAWN_EPS,
+                     1.0 - SHADOW_BIAS)  # fmt: skip
+    return table, arrays
 
 
 def _c64(a: np.ndarray) -> np.ndarray:

@@ -465,28 +465,102 @@ int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
     return tests;
 }
 
+/* One shadow segment: anything on o + t·d for 0 < t < dist, planes first. */
+static int occluded1(const World *W, Query *q, double dist, int64_t k) {
+    for (int64_t j = 0; j < W->t.n_plane; j++)
+        if (plane_t(&W->t, j, q->o, q->d) < dist) return 1;
+    RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, q, NULL, NULL};
+    _Alignas(16) RTCRay ray;
+    q->best = dist;
+    fill_ray(&ray, q, f32_limit(dist), k);
+    rtcOccluded1(W->scene, &ray, &args);
+    return ray.tfar == -INFINITY;
+}
+
 /* blocked[k] = anything on o + t·d for 0 < t < dist[k], planes first. Returns the number of
  * exact analytic tests run. */
 int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
                     const double *dist, const int64_t *origin, const uint8_t *outward,
                     uint8_t *blocked) {
-    RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, NULL, NULL, NULL};
     Query q;
-    _Alignas(16) RTCRay ray;
     int64_t tests = 0;
     for (int64_t k = 0; k < n; k++) {
         start_query(&q, W, o, d, k, origin, outward);
-        blocked[k] = 0;
-        for (int64_t j = 0; j < W->t.n_plane && !blocked[k]; j++)
-            blocked[k] = plane_t(&W->t, j, q.o, q.d) < dist[k];
-        if (blocked[k]) continue;
-        q.best = dist[k];
         q.tests = 0;
-        fill_ray(&ray, &q, f32_limit(dist[k]), k);
-        args.context = &q;
-        rtcOccluded1(W->scene, &ray, &args);
+        blocked[k] = (uint8_t)occluded1(W, &q, dist[k], k);
         tests += q.tests;
-        if (ray.tfar == -INFINITY) blocked[k] = 1;
     }
     return tests;
+}
+
+/* ---- local shading (tracer/shading.py's local, fused) ----------------------------------------- */
+typedef struct {
+    const double *ka, *kd, *ks, *shininess; /* (M,) */
+    const double *ambient;                  /* (3,) */
+    const double *light_pos, *light_color;  /* (L, 3) */
+    int64_t n_lights;
+    double spawn_eps, shadow_reach;         /* SPAWN_EPS; 1 - SHADOW_BIAS */
+} Shading;
+
+/* out (k, 3) = ka·C·ambient + Σ over lights, in order, of the unshadowed
+ * [kd·C·(N·L) + ks·max(0, R·V)^n]·light, the same operations in the same order as
+ * shading.local, shadow rays cast here (the same rays: spawned as shading.spawn, aimed at the
+ * light, reach·(1 − SHADOW_BIAS)). n: the shading normal facing the ray d; ng: the geometric
+ * normal; prim: the analytic id each point lies on. Returns the number of shadow rays cast;
+ * *tests gets the exact analytic tests they ran. (pow is libm's: numpy's `**` may differ from it
+ * in the last bit, so this is not bit-identical to the numpy stage's shading.) */
+int64_t rf_local(const World *W, const Shading *S, int64_t k, const double *p, const double *ng,
+                 const double *n, const double *d, const double *color, const int64_t *mat,
+                 const int64_t *prim, double *out, int64_t *tests) {
+    Query q;
+    int64_t shadows = 0;
+    *tests = 0;
+    for (int64_t i = 0; i < k; i++) {
+        const double *P = p + 3 * i, *G = ng + 3 * i, *N = n + 3 * i, *D = d + 3 * i;
+        const double *C = color + 3 * i;
+        double *O = out + 3 * i;
+        int64_t m = mat[i];
+        double kd = S->kd[m], ks = S->ks[m], ka = S->ka[m];
+        for (int c = 0; c < 3; c++) O[c] = (ka * C[c]) * S->ambient[c];
+        if (!(kd > 0.0 || ks > 0.0)) continue;
+        double ndv = -dot3(N, D);
+        double scale = fmax(fmax(fabs(P[0]), fabs(P[1])), fabs(P[2]));
+        scale = 1.0 > scale ? 1.0 : scale; /* np.maximum(1.0, max_abs(p)) */
+        for (int64_t j = 0; j < S->n_lights; j++) {
+            const double *LP = S->light_pos + 3 * j, *LC = S->light_color + 3 * j;
+            double tl[3] = {LP[0] - P[0], LP[1] - P[1], LP[2] - P[2]};
+            double len = sqrt(dot3(tl, tl));
+            double lv[3] = {tl[0] / len, tl[1] / len, tl[2] / len};
+            double nd = dot3(N, lv);
+            if (!(nd > 0.0)) continue;
+            int outward = dot3(G, lv) >= 0.0;
+            double side = (outward ? S->spawn_eps : -S->spawn_eps) * scale;
+            double so[3] = {P[0] + side * G[0], P[1] + side * G[1], P[2] + side * G[2]};
+            double reach[3] = {LP[0] - so[0], LP[1] - so[1], LP[2] - so[2]};
+            double rd = sqrt(dot3(reach, reach));
+            memset(q.embree_context, 0xff, sizeof q.embree_context);
+            q.w = W;
+            for (int c = 0; c < 3; c++) {
+                q.o[c] = so[c];
+                q.d[c] = reach[c] / rd;
+            }
+            q.origin = prim[i];
+            q.outward = outward;
+            q.tests = 0;
+            int blocked = occluded1(W, &q, rd * S->shadow_reach, i);
+            *tests += q.tests;
+            shadows++;
+            if (blocked) continue;
+            double diffuse = kd * nd;
+            double term[3] = {diffuse * C[0], diffuse * C[1], diffuse * C[2]};
+            if (ks > 0.0) {
+                double rv = 2.0 * nd * ndv + dot3(lv, D);
+                double base = isnan(rv) ? rv : (0.0 >= rv ? 0.0 : rv); /* np.maximum(0, rv) */
+                double shine = ks * pow(base, S->shininess[m]);
+                for (int c = 0; c < 3; c++) term[c] = term[c] + shine;
+            }
+            for (int c = 0; c < 3; c++) O[c] = O[c] + term[c] * LC[c];
+        }
+    }
+    return shadows;
 }
