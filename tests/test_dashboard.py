@@ -8,6 +8,7 @@ saying why, without playwright-python or Debian's Chromium (`make test` installs
 from __future__ import annotations
 
 import json
+import signal
 import time
 
 import httpx
@@ -352,21 +353,33 @@ def test_the_grid_comes_from_the_tile_list_not_the_capped_event_replay(page, api
 def test_reconnects_after_the_api_restarts(page, api_server, api, workers, queue, tmp_path):
     """The API goes away mid-job: the page says reconnecting…, and when the API is back its
     streams resume where they were (Last-Event-ID), so every tile is counted exactly once and the
-    job is seen to the end; the farm stream is live again too."""
-    start_workers(workers, queue, 1)
-    job = submit(api, slow_scene(spp=128), name="across a restart")
+    job is seen to the end; the farm stream is live again too.
+
+    Tiles are committed while the API is down, then the worker is stopped (SIGSTOP) until the
+    API is back, so the job cannot end unseen however fast the tracer is (spp 128 took the
+    native kernel 1.1 s: less than the API's stop and the page's reconnect): the page must catch
+    up on the missed tiles from the resumed stream, then see the rest live."""
+    (proc,) = start_workers(workers, queue, 1)
+    job = submit(api, slow_scene(spp=512), name="across a restart")
     open_dashboard(page, api_server, f"#job/{job['id']}")
     wait_canvas(page, "d.tilesDone >= 2")
 
+    seen = queue.job(job["id"])["tiles_done"]
     api_server.stop()
-    conn = page.locator("#conn")
-    expect(conn).to_have_text("reconnecting…", timeout=10_000)
-    expect(conn).to_have_attribute("data-state", "reconnecting")
-    shot(page, "reconnecting")
-    before = wait_job_offline(queue, job["id"], lambda rec: rec["tiles_done"] >= 4)
-    api_server.start()
-    expect(conn).to_have_text("live", timeout=15_000)
-
+    wait_job_offline(queue, job["id"], lambda rec: rec["tiles_done"] >= seen + 2)
+    proc.signal(signal.SIGSTOP)
+    try:
+        conn = page.locator("#conn")
+        expect(conn).to_have_text("reconnecting…", timeout=10_000)
+        expect(conn).to_have_attribute("data-state", "reconnecting")
+        shot(page, "reconnecting")
+        before = queue.job(job["id"])["tiles_done"]
+        assert before < job["tiles_total"], "the job ended before the worker was stopped"
+        api_server.start()
+        expect(conn).to_have_text("live", timeout=15_000)
+        wait_canvas(page, f"d.tilesDone >= {before}")  # the tiles committed while it was down
+    finally:
+        proc.signal(signal.SIGCONT)
     wait_canvas(page, f"d.tilesDone >= {before + 1}")
     expect(page.locator("#job-view")).to_have_attribute("data-status", "done", timeout=60_000)
     wait_canvas(page, "d.final === '1'")

@@ -169,17 +169,21 @@ typedef struct {
     int64_t tests;  /* exact analytic tests run */
 } Query;
 
-/* ---- exact float64 tests: tracer/geometry/{sphere,cone,polygon}.py, operation for operation ---------------------- */
+/* ---- exact float64 tests: as tracer/geometry/ computes them, operation for operation --------- */
 static inline double dot3(const double *a, const double *b) {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
 }
 
-static double plane_t(const Tables *T, int64_t j, const double *o, const double *d) {
-    const double *n = T->plane_n + 3 * j, *pt = T->plane_p + 3 * j;
-    double denom = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+/* (N·(pt − o)) / (N·d): where o + t·d meets the plane through pt with normal n; *denom = N·d */
+static inline double plane_param(const double *pt, const double *n, const double *o,
+                                 const double *d, double *denom) {
     double w[3] = {pt[0] - o[0], pt[1] - o[1], pt[2] - o[2]};
-    double num = w[0] * n[0] + w[1] * n[1] + w[2] * n[2];
-    double t = num / denom;
+    *denom = dot3(d, n);
+    return dot3(w, n) / *denom;
+}
+
+static double plane_t(const Tables *T, int64_t j, const double *o, const double *d) {
+    double denom, t = plane_param(T->plane_p + 3 * j, T->plane_n + 3 * j, o, d, &denom);
     return (denom != 0.0 && t > 0.0) ? t : INFINITY;
 }
 
@@ -231,11 +235,7 @@ static double cone_t(const Tables *T, int64_t i, const double *o, const double *
 }
 
 static double polygon_t(const Tables *T, int64_t i, const double *o, const double *d) {
-    const double *n = T->poly_n + 3 * i, *pt = T->poly_p + 3 * i;
-    double denom = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
-    double w[3] = {pt[0] - o[0], pt[1] - o[1], pt[2] - o[2]};
-    double num = w[0] * n[0] + w[1] * n[1] + w[2] * n[2];
-    double t = num / denom;
+    double denom, t = plane_param(T->poly_p + 3 * i, T->poly_n + 3 * i, o, d, &denom);
     if (!(denom != 0.0 && t > 0.0 && isfinite(t))) return INFINITY;
     double p[3] = {o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]};
     double pu = p[T->poly_axes[2 * i]], pv = p[T->poly_axes[2 * i + 1]];
@@ -280,15 +280,19 @@ static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not
     return (double)f < t ? nextafterf(f, INFINITY) : f;
 }
 
+/* A ray leaving a primitive's outer side cannot meet it again (each analytic primitive is convex
+ * seen from outside, or flat): its own test is skipped, as the numpy walk's up-front list does. */
+static inline int leaves(const Query *q, int kind, int64_t i) {
+    return q->outward && q->origin == analytic_id(&q->w->t, kind, i);
+}
+
 #define ANALYTIC_CALLBACKS(NAME, KIND, TEST)                                                      \
     static void NAME##_intersect(const RTCIntersectFunctionNArguments *a) {                     \
-        if (!a->valid[0]) return;                                                                \
         Query *q = (Query *)a->context;                                                          \
-        const Tables *T = &q->w->t;                                                              \
         int64_t i = a->primID;                                                                   \
-        if (q->outward && q->origin == analytic_id(T, KIND, i)) return;                          \
+        if (!a->valid[0] || leaves(q, KIND, i)) return;                                          \
         q->tests++;                                                                              \
-        double t = TEST(T, i, q->o, q->d);                                                       \
+        double t = TEST(&q->w->t, i, q->o, q->d);                                                \
         if (beats(q, t, KIND, i)) {                                                              \
             q->best = t;                                                                         \
             q->kind = KIND;                                                                      \
@@ -300,13 +304,11 @@ static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not
         }                                                                                        \
     }                                                                                            \
     static void NAME##_occluded(const RTCOccludedFunctionNArguments *a) {                       \
-        if (!a->valid[0]) return;                                                                \
         Query *q = (Query *)a->context;                                                          \
-        const Tables *T = &q->w->t;                                                              \
         int64_t i = a->primID;                                                                   \
-        if (q->outward && q->origin == analytic_id(T, KIND, i)) return;                          \
+        if (!a->valid[0] || leaves(q, KIND, i)) return;                                          \
         q->tests++;                                                                              \
-        if (TEST(T, i, q->o, q->d) < q->best) a->ray->tfar = -INFINITY;                          \
+        if (TEST(&q->w->t, i, q->o, q->d) < q->best) a->ray->tfar = -INFINITY;                   \
     }
 
 ANALYTIC_CALLBACKS(sphere, SPHERE, sphere_t)
@@ -335,7 +337,7 @@ static void triangle_filter(const RTCFilterFunctionNArguments *a) {
     }
 }
 
-/* ---- building --------------------------------------------------------------------------------- */
+/* ---- building -------------------------------------------------------------------------------- */
 static void add_user(World *W, int64_t count, const float *boxes, IntersectFn isect,
                      OccludedFn occl) {
     if (count == 0) return;
@@ -493,7 +495,7 @@ int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
     return tests;
 }
 
-/* ---- local shading (tracer/shading.py's local, fused) ----------------------------------------- */
+/* ---- local shading (tracer/shading.py's local, fused) ---------------------------------------- */
 typedef struct {
     const double *ka, *kd, *ks, *shininess; /* (M,) */
     const double *ambient;                  /* (3,) */
