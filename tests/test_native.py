@@ -16,6 +16,7 @@ import pytest
 
 from scenes import one_scene
 from tracer import native, shading
+from tracer.geometry import sphere as sphere_geo
 from tracer.intersect import POLYGON, TRIANGLE, Geometry
 from tracer.render import render_image
 from tracer.scene import load_scene
@@ -264,3 +265,29 @@ def test_the_fused_shading_is_the_numpy_shading(monkeypatch):
     geo.record = []  # while rays are recorded the arrays path runs (its rays are kept)
     np.testing.assert_array_equal(shading.local(world, s, nf, dh, color, {"shadow": 0}), arrays)
     assert any(kind == "occluded" for kind, *_ in geo.record)
+
+
+@needs_native
+@pytest.mark.parametrize("distance", [3e3, 3e6, 1e8])
+def test_a_far_camera_sees_exactly_what_the_float64_test_sees(distance, monkeypatch):
+    """A telephoto view of a sphere from `distance` scene half-sizes along a diagonal: the eye
+    ray of every pixel hits the sphere exactly where the float64 test says it does. Embree sees
+    the float32 ray, whose direction's rounding moves it sideways by ~3e-8 of the distance (0.1 of
+    the sphere's radius at 3e6); the padded boxes and Embree's robust traversal still send every
+    grazing ray to the float64 test. (The numpy walk, whose float32 hull faces decide, misses
+    186 of 113,980 pixels at 3e6.)"""
+    eye = [distance / math.sqrt(3.0)] * 3
+    fov = 2.0 * math.degrees(math.atan(1.05 / distance))
+    camera = {"eye": eye, "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": fov}
+    doc = one_scene([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m"}],
+                    {"m": {"color": [1, 1, 1]}}, camera=camera, width=400, height=400)  # fmt: skip
+    world = build(doc, "native", monkeypatch)
+    r, c = np.divmod(np.arange(400 * 400), 400)
+    d = world.camera.directions(r, c, np.full(r.size, 0.5), np.full(r.size, 0.5))
+    o = np.broadcast_to(world.camera.eye, d.shape).copy()
+    h = world.geometry.closest(o, d, np.full(len(o), -1))
+    g = world.geometry
+    t = sphere_geo.intersect(np.repeat(g.sph_center, len(o), 0), np.repeat(g.sph_radius, len(o)),
+                             o, d)  # fmt: skip
+    assert np.isfinite(t).sum() > 100_000
+    np.testing.assert_array_equal(h.t, t)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import time
+import weakref
 
 import numpy as np
 
@@ -72,7 +73,7 @@ class NativeGeometry(Geometry):
     _lib = None
     _world = None
     _keep: tuple = ()
-    _shading: tuple | None = None  # (the World, its _Shading table, the arrays it points to)
+    _shading: tuple | None = None  # (weakref to the World, its _Shading, the arrays it points to)
 
     @classmethod
     def build(cls, geo: Geometry, lib, corners: np.ndarray, polygons: list) -> NativeGeometry:
@@ -177,8 +178,8 @@ class NativeGeometry(Geometry):
         in the same order, but pow is libm's, which numpy's `**` may differ from in the last
         bit. Not used while rays are being recorded (self.record), which needs the shadow rays
         as arrays."""
-        if self._shading is None or self._shading[0] is not world:
-            self._shading = (world, *_shading_tables(world))
+        if self._shading is None or self._shading[0]() is not world:
+            self._shading = (weakref.ref(world), *_shading_tables(world))
         table = self._shading[1]
         k = len(s.p)
         out = np.empty((k, 3))
