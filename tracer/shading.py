@@ -12,8 +12,8 @@ SHADOW_BIAS = 1e-9  # occluders must lie this much (relative) short of the light
 def surface_color(world, mat: np.ndarray, p_local: np.ndarray) -> np.ndarray:
     """The material colour, or its checker colour, at each point (k, 3)."""
     m = world.materials
-    c = m.color[mat]
-    chk = m.checker[mat]
+    c = take(m.color, mat)
+    chk = m.checker.take(mat)
     if chk.any():
         pw = world.to_world(p_local[chk])
         s = m.checker_size[mat[chk]][:, None]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import shading
-from .vec import dot
+from .vec import dot, take
 
 RAY_KINDS = ("eye", "shadow", "reflected", "refracted")
 
@@ -64,34 +64,33 @@ def trace(
         rows = np.flatnonzero(~miss)
         if rows.size == 0:
             break
-        dh = d[rows]
-        s = world.surface(hits, rows, o[rows], dh)
+        dh = take(d, rows)
+        s = world.surface(hits, rows, take(o, rows), dh)
         facing = np.where(dot(s.ns, dh) > 0.0, -1.0, 1.0)
         nf = s.ns * facing[:, None]
         color = shading.surface_color(world, s.mat, s.p)
-        _accumulate(
-            out, sample[rows], weight[rows][:, None] * shading.local(world, s, nf, dh, color, stats)
-        )
+        w, srow = weight.take(rows), sample.take(rows)
+        _accumulate(out, srow, w[:, None] * shading.local(world, s, nf, dh, color, stats))
         if depth == world.max_depth:
             break
-        kr, kt = mats.kr[s.mat], mats.kt[s.mat]
-        w = weight[rows]
+        kr, kt = mats.kr.take(s.mat), mats.kt.take(s.mat)
         refl = np.flatnonzero(kr > 0.0)
         refr = np.flatnonzero(kt > 0.0)
         if min_weight > 0.0:  # adaptive depth: no child lighter than min_weight
             refl = refl[w[refl] * kr[refl] >= min_weight]
             refr = refr[w[refr] * kt[refr] >= min_weight]
-        rd = shading.reflect(dh[refl], nf[refl])
-        entering = dot(s.ng[refr], dh[refr]) < 0.0
-        ior = mats.ior[s.mat[refr]]
-        td, _ = shading.refract(dh[refr], nf[refr], np.where(entering, 1.0 / ior, ior))
+        rd = shading.reflect(take(dh, refl), take(nf, refl))
+        dt, nt = take(dh, refr), take(nf, refr)
+        entering = dot(take(s.ng, refr), dt) < 0.0
+        ior = mats.ior.take(s.mat.take(refr))
+        td, _ = shading.refract(dt, nt, np.where(entering, 1.0 / ior, ior))
         stats["reflected"] += refl.size
         stats["refracted"] += refr.size
         new_d = np.concatenate([rd, td])
         both = np.concatenate([refl, refr])
-        o, outward = shading.spawn(s.p[both], s.ng[both], new_d, SPAWN_EPS)
+        o, outward = shading.spawn(take(s.p, both), take(s.ng, both), new_d, SPAWN_EPS)
         d = new_d
-        weight = np.concatenate([w[refl] * kr[refl], w[refr] * kt[refr]])
-        sample = sample[rows][both]
-        origin = s.prim[both]
+        weight = np.concatenate([w.take(refl) * kr.take(refl), w.take(refr) * kt.take(refr)])
+        sample = srow.take(both)
+        origin = s.prim.take(both)
     return out

@@ -23,7 +23,7 @@ from .geometry.polygon import Polygons, convex_mask, newell_normals
 from .intersect import CONE, PLANE, POLYGON, SPHERE, TRIANGLE, Geometry, Hits
 from .loaders.meshes import object_arrays
 from .native.hits import NativeGeometry
-from .vec import dot, normalize
+from .vec import dot, normalize, take
 
 # a surface this close to a non-convex polygon's plane (normalised units, relative to
 # max(1, |offset|)) is its coplanar partner: 64x the hull walk's restart step (accel.RESTART)
@@ -388,48 +388,50 @@ class World:
 
     # -- surfaces -----------------------------------------------------------------------------
     def surface(self, h: Hits, rows: np.ndarray, o: np.ndarray, d: np.ndarray) -> Surface:
-        """Surface data for the hit rays `rows` (rays o, d given for those rows)."""
+        """Surface data for the hit rays `rows` (rays o, d given for those rows).
+
+        Kind by kind, only the kinds present, by index arrays (np.take, not fancy or boolean
+        indexing on (n, 3) arrays); a batch of one kind is taken whole."""
         geo = self.geometry
-        t = h.t[rows]
-        kind = h.kind[rows]
-        idx = h.idx[rows]
+        t, kind, idx = h.t.take(rows), h.kind.take(rows), h.idx.take(rows)
         p = o + t[:, None] * d
         k = len(rows)
         ng = np.empty((k, 3))
         mat = np.empty(k, np.int64)
         prim = np.full(k, -1, np.int64)
-        n_a = geo.n_analytic
-        m = kind == PLANE
-        ng[m] = geo.plane_normal[idx[m]]
-        mat[m] = self.plane_mat[idx[m]]
-        m = kind == TRIANGLE
-        f = idx[m]
-        ng[m] = self.tri_ng[f]
-        mat[m] = self.tri_mat[f]
-        if n_a:
-            prim[m] = n_a + f
-        m = kind == SPHERE
-        i = idx[m]
-        ng[m] = sphere_geo.normal(geo.sph_center[i], geo.sph_radius[i], p[m])
-        mat[m] = self.sphere_mat[i]
-        prim[m] = i
-        m = kind == CONE
-        i = idx[m]
-        ng[m] = cone_geo.normal(geo.cone_base[i], geo.cone_axis[i], geo.cone_slope[i],
-                                geo.cone_r0[i], p[m])  # fmt: skip
-        mat[m] = self.cone_mat[i]
-        prim[m] = i + geo.n_spheres
-        m = kind == POLYGON
-        i = idx[m]
-        ng[m] = geo.polys.normal[i]
-        mat[m] = self.poly_mat[i]
-        prim[m] = i + geo.n_spheres + geo.n_cones
-        ns = ng.copy()
-        m = kind == TRIANGLE
-        if m.any():
-            f = idx[m]
-            u = h.u[rows][m][:, None]
-            v = h.v[rows][m][:, None]
-            vn = self.tri_vn[f]
-            ns[m] = normalize((1.0 - u - v) * vn[:, 0] + u * vn[:, 1] + v * vn[:, 2])
+        smooth = None
+        n_a, n_s, n_c = geo.n_analytic, geo.n_spheres, geo.n_cones
+        counts = np.bincount(kind, minlength=POLYGON + 1)
+        for kd in np.flatnonzero(counts):
+            if kd == 0:  # misses are never passed here
+                continue
+            whole = counts[kd] == k
+            sel = slice(None) if whole else np.flatnonzero(kind == kd)
+            i = idx if whole else idx.take(sel)
+            if kd == PLANE:
+                ng[sel], mat[sel] = take(geo.plane_normal, i), self.plane_mat.take(i)
+            elif kd == TRIANGLE:
+                ng[sel], mat[sel] = take(self.tri_ng, i), self.tri_mat.take(i)
+                if n_a:
+                    prim[sel] = n_a + i
+                r = rows if whole else rows.take(sel)
+                u, v = h.u.take(r)[:, None], h.v.take(r)[:, None]
+                vn = take(self.tri_vn, i)
+                smooth = (sel, normalize((1.0 - u - v) * vn[:, 0] + u * vn[:, 1] + v * vn[:, 2]))
+            elif kd == SPHERE:
+                pk = p if whole else take(p, sel)
+                ng[sel] = sphere_geo.normal(take(geo.sph_center, i), geo.sph_radius.take(i), pk)
+                mat[sel], prim[sel] = self.sphere_mat.take(i), i
+            elif kd == CONE:
+                pk = p if whole else take(p, sel)
+                ng[sel] = cone_geo.normal(take(geo.cone_base, i), take(geo.cone_axis, i),
+                                          geo.cone_slope.take(i), geo.cone_r0.take(i),
+                                          pk)  # fmt: skip
+                mat[sel], prim[sel] = self.cone_mat.take(i), i + n_s
+            else:
+                ng[sel], mat[sel] = take(geo.polys.normal, i), self.poly_mat.take(i)
+                prim[sel] = i + n_s + n_c
+        ns = ng.copy()  # the shading normal: ng, but interpolated on (smooth) triangles
+        if smooth is not None:
+            ns[smooth[0]] = smooth[1]
         return Surface(p, ng, ns, mat, prim)
