@@ -99,6 +99,11 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.rf_occluded.restype = i64
     lib.rf_local.argtypes = [vp, vp, i64, vp, vp, vp, vp, vp, vp, vp, vp, vp]
     lib.rf_local.restype = i64
+    lib.rf_embree_version.argtypes = []
+    lib.rf_embree_version.restype = i64
+    version = lib.rf_embree_version()
+    if not 40000 <= version < 50000:  # kernel.c declares Embree 4.x's ABI
+        raise RuntimeError(f"libembree4 reports version {version}, not 4.x (kernel.c's ABI)")
     return lib
 
 

@@ -18,6 +18,7 @@
  * write past them.
  */
 #include <math.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
@@ -108,6 +109,7 @@ typedef void (*OccludedFn)(const RTCOccludedFunctionNArguments *);
 typedef void (*FilterFn)(const RTCFilterFunctionNArguments *);
 
 RTCDevice rtcNewDevice(const char *config);
+ptrdiff_t rtcGetDeviceProperty(RTCDevice device, int prop); /* ssize_t */
 void rtcReleaseDevice(RTCDevice device);
 int rtcGetDeviceError(RTCDevice device);
 RTCScene rtcNewScene(RTCDevice device);
@@ -389,6 +391,16 @@ World *rf_world_new(const Tables *tables, const char *config) {
 }
 
 int rf_world_error(const World *W) { return W->error; }
+
+/* The library's Embree version as MAJOR*10000 + MINOR*100 + PATCH (RTC_DEVICE_PROPERTY_VERSION,
+ * 0 in Embree 3 and 4), or -1 if no device can be made: the ABI above is Embree 4.x's. */
+int64_t rf_embree_version(void) {
+    RTCDevice dev = rtcNewDevice(NULL);
+    if (!dev) return -1;
+    int64_t v = (int64_t)rtcGetDeviceProperty(dev, 0);
+    rtcReleaseDevice(dev);
+    return v;
+}
 
 void rf_world_free(World *W) {
     if (!W) return;
