@@ -291,3 +291,31 @@ def test_a_far_camera_sees_exactly_what_the_float64_test_sees(distance, monkeypa
                              o, d)  # fmt: skip
     assert np.isfinite(t).sum() > 100_000
     np.testing.assert_array_equal(h.t, t)
+
+
+@needs_native
+def test_threads_loading_the_kernel_at_once_all_get_it(monkeypatch, tmp_path):
+    """The API builds Worlds in its worker threads. With nothing cached, the first load compiles
+    (about a second); every other thread asking meanwhile waits for it and gets the kernel,
+    rather than seeing "tried, not loaded" (None, or an error under RAYFARM_KERNEL=native)."""
+    import threading
+
+    monkeypatch.setenv("RAYFARM_NATIVE_CACHE", str(tmp_path))  # nothing cached: a compile
+    monkeypatch.setenv("RAYFARM_KERNEL", "native")
+    monkeypatch.setattr(native, "_tried", False)
+    monkeypatch.setattr(native, "_lib", None)
+    monkeypatch.setattr(native, "_reason", None)
+    got: list = []
+
+    def ask() -> None:
+        try:
+            got.append(native.load() is not None)
+        except RuntimeError as exc:
+            got.append(exc)
+
+    threads = [threading.Thread(target=ask) for _ in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert got == [True] * 6

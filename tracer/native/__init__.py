@@ -18,12 +18,14 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("kernel.c")
 # -ffp-contract=off: no fused multiply-adds, so the float64 tests round exactly as numpy's
 CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno")
 
+_lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
 _reason: str | None = None
 _tried = False
@@ -114,12 +116,13 @@ def load() -> ctypes.CDLL | None:
     m = mode()
     if m == "numpy":
         return None
-    if not _tried:
-        _tried = True
-        try:
-            _lib = _declare(ctypes.CDLL(str(build())))
-        except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-            _lib, _reason = None, str(exc)
+    with _lock:  # the API builds Worlds in its threads: one build, and no one sees it half done
+        if not _tried:
+            try:
+                _lib = _declare(ctypes.CDLL(str(build())))
+            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
+                _lib, _reason = None, str(exc)
+            _tried = True
     if _lib is None and m == "native":
         raise RuntimeError(
             f"RAYFARM_KERNEL=native, but the native kernel is unavailable: {_reason}"
