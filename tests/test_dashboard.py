@@ -41,7 +41,9 @@ CANVAS = "#jv-canvas"
 
 
 def slow_scene(width: int = 128, height: int = 96, spp: int = 64) -> dict:
-    """A few seconds for one worker at 16 px tiles (48 tiles of ~0.1 s)."""
+    """The feature scene at 128x96: 48 tiles of 16 px. One worker with the native hits stage
+    renders it in 0.6 s at spp 64, 2.1 s at 256, ~8.5 s at 1024 (the numpy walk: ~2.5x as long);
+    tests that must see a job while it renders ask for the spp that gives them time."""
     doc = feature_scene(width, height)
     doc["image"]["spp"] = spp
     return doc
@@ -159,7 +161,7 @@ def test_submit_from_the_page_and_watch_it_fill_in_to_done(
     start_workers(workers, queue, 1)
     open_dashboard(page, api_server)
     expect(page.locator("#jobs")).to_contain_text("No jobs yet")
-    doc = slow_scene(spp=128)
+    doc = slow_scene(spp=256)
     page.set_input_files("#scene-file", str(write_scene(tmp_path, "scene.json", doc)))
     page.fill("input[name=name]", "browser render")
     page.click("#submit-btn")
@@ -205,7 +207,7 @@ def test_cancel_a_rendering_job_from_the_page(page, api_server, api, workers, qu
     say cancelled, with the tiles that were done kept."""
     start_workers(workers, queue, 1)
     keep = submit(api, slow_scene(64, 48, 16), name="keeps going", priority=-1)
-    job = submit(api, slow_scene(spp=128), name="to cancel")
+    job = submit(api, slow_scene(spp=1024), name="to cancel")  # still rendering when cancelled
     open_dashboard(page, api_server)
     wait_job(api, job["id"], lambda j: j["tiles_done"] >= 1)
     row = page.locator(f"#jobs tr[data-job='{job['id']}']")

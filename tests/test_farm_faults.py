@@ -39,10 +39,11 @@ from farm import (
 from scenes import feature_scene
 from worker.queue import Queue, Tile, k_tiles, tile_rects
 
-# 96x72: 30 tiles of 16 px, 2 of 64. LIGHT renders in ~0.2 s in all; HEAVY in ~2 s, its tiles
-# taking 10-500 ms each: long enough to catch a worker in the middle of one.
+# 96x72: 30 tiles of 16 px, 2 of 64. LIGHT renders in ~0.1 s in all; HEAVY in ~2 s with the
+# native hits stage, its tiles taking 20-470 ms each: long enough to catch a worker in the middle
+# of one (spp 128 was that with the numpy walk; the kernel renders it in 0.5 s, tiles 4-120 ms).
 LIGHT = with_spp(feature_scene(96, 72), 4)
-HEAVY = with_spp(feature_scene(96, 72), 128)
+HEAVY = with_spp(feature_scene(96, 72), 384)
 SMALL = with_spp(feature_scene(48, 36), 8)  # 9 tiles of 16 px
 
 JOB_TIMEOUT = 45.0
@@ -352,7 +353,7 @@ def test_sigterm_finishes_current_tile(redis_server, queue, tmp_path):
     with Workers(redis_server.url, tmp_path, n=1) as farm:
         farm.wait_ready(queue)
         proc = farm.procs[0]
-        job = submit(queue, HEAVY, 48)  # 4 tiles of 150-800 ms
+        job = submit(queue, HEAVY, 48)  # 4 tiles of 200-870 ms
 
         def diag():
             return describe(queue, job, workers=farm)

@@ -56,12 +56,13 @@ REDIS_PORT = 6390
 API_PORT = 8000
 LEASE_MS = 1500
 HEARTBEAT_S = 0.3
-# 160x120 at spp 48 in 20 px tiles: 48 tiles of 10-600 ms each (~6 s of one core in all), so
-# the cut is likely to catch a worker mid-tile and there are tiles left for several tries and
-# for both workers before and after it.
+# 160x120 at spp 256 in 20 px tiles: 48 tiles of 10-200 ms each with the native hits stage
+# (~4 s of one core in all; spp 48 was ~6 s with the numpy walk, but 0.7 s with the kernel, and
+# the job then ended before w1 was seen holding a tile), so the cut is likely to catch a worker
+# mid-tile and there are tiles left for several tries and for both workers before and after it.
 TILE = 20
 SCENE = feature_scene(160, 120)
-SCENE["image"]["spp"] = 48
+SCENE["image"]["spp"] = 256
 AFTER = feature_scene(96, 72)  # the job after the link is back: 30 tiles
 AFTER["image"]["spp"] = 16
 AFTER_TILE = 16
