@@ -8,6 +8,7 @@ Workers run with a 1.5 s lease and a 0.3 s heartbeat so that reclaiming is quick
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import time
@@ -188,6 +189,35 @@ def test_redis_crash_mid_job(redis_server, queue, tmp_path):
         assert all(p.running for p in farm.procs), f"a worker died with Redis\n{diag()}"
         alive = {w["id"] for w in queue.workers() if w["alive"]}
         assert {p.consumer for p in farm.procs} <= alive, diag()
+        assert_exactly_once(queue, [job], diag=diag)
+        assert_identical(finish(queue, job), reference(HEAVY, 16))
+
+
+def test_a_worker_outlives_redis_going_silent(redis_server, queue, tmp_path):
+    """Redis stops answering mid-job (SIGSTOP: to a worker that is what a cut link looks like,
+    its commands time out after max(5 s, 2 leases)): the worker logs it and keeps retrying, and
+    when Redis answers again the job completes exactly once, bit-identical. (A worker whose
+    commit timed out used to exit: only ConnectionError was caught; seen in the multi-host
+    link-cut test once tiles got fast enough for the cut to land during a commit.)"""
+    with Reconciler(queue), Workers(redis_server.url, tmp_path, n=1) as farm:
+        farm.wait_ready(queue)
+        job = submit(queue, HEAVY, 16)
+
+        def diag():
+            return describe(queue, job, workers=farm)
+
+        wait_for(lambda: len(committed(queue, job)) >= 3, JOB_TIMEOUT, "3 tiles", diag)
+        os.kill(redis_server.pid, signal.SIGSTOP)
+        try:
+            time.sleep(7.0)  # past the worker's 5 s socket timeout
+        finally:
+            os.kill(redis_server.pid, signal.SIGCONT)
+        assert len(committed(queue, job)) < 30, "the job finished before Redis went silent"
+        wait_all_committed(queue, job, JOB_TIMEOUT, diag)
+        (proc,) = farm.procs
+        assert proc.running, f"the worker died while Redis was silent\n{diag()}"
+        assert "Redis unreachable; retrying" in proc.log(), proc.log()[-2000:]
+        assert "TimeoutError" in proc.log()
         assert_exactly_once(queue, [job], diag=diag)
         assert_identical(finish(queue, job), reference(HEAVY, 16))
 

@@ -77,7 +77,10 @@ class Worker:
                                                                   self.cfg.poll_s)  # fmt: skip
                         continue
                     self.process(tile)
-                except redis.ConnectionError:  # Redis restarting: leases outlive a short outage
+                except (redis.ConnectionError, redis.TimeoutError):
+                    # Redis restarting, or silent (a cut link: a command's reply times out):
+                    # leases outlive a short outage, and a commit whose reply was lost is settled
+                    # by the protocol (the retaken tile's second result is refused)
                     log.warning("Redis unreachable; retrying", exc_info=True)
                     with self._lock:
                         self.current = None
