@@ -42,6 +42,7 @@ import redis
 from farm import assert_exactly_once, assert_identical, pending_tiles, tile_events, wait_for
 
 from scenes import feature_scene
+from tracer import native
 from tracer.imageio import read_image
 from tracer.render import render_image
 from tracer.scene import load_scene
@@ -56,13 +57,15 @@ REDIS_PORT = 6390
 API_PORT = 8000
 LEASE_MS = 1500
 HEARTBEAT_S = 0.3
-# 160x120 at spp 256 in 20 px tiles: 48 tiles of 10-200 ms each with the native hits stage
-# (~4 s of one core in all; spp 48 was ~6 s with the numpy walk, but 0.7 s with the kernel, and
-# the job then ended before w1 was seen holding a tile), so the cut is likely to catch a worker
-# mid-tile and there are tiles left for several tries and for both workers before and after it.
+# 160x120 in 20 px tiles: 48 tiles of 10-200 ms each, ~4 s of one core in all (spp 256 with the
+# native hits stage, 48 with the numpy walk), so the cut is likely to catch a worker mid-tile and
+# there are tiles left for several tries and for both workers before and after it. Both bounds
+# matter: at spp 48 the kernel ends the job (0.7 s) before w1 is seen holding a tile; at spp 256
+# the walk's tiles (up to ~2 s) make w2's takeover outlast w1's 5 s socket timeout, so w1's late
+# commit fails instead of being refused.
 TILE = 20
 SCENE = feature_scene(160, 120)
-SCENE["image"]["spp"] = 256
+SCENE["image"]["spp"] = 256 if native.load() is not None else 48
 AFTER = feature_scene(96, 72)  # the job after the link is back: 30 tiles
 AFTER["image"]["spp"] = 16
 AFTER_TILE = 16
