@@ -79,23 +79,28 @@ def keeping_meshes() -> Iterator[None]:
         world_mod.EmbreeMesh = saved
 
 
-def build_world(scene: Any, kernel: str | None = None) -> tuple[world_mod.World, float]:
-    """World(scene) with meshes that keep their arrays, and the seconds it took; `kernel` sets
-    RAYFARM_KERNEL for the build (None: as the environment has it)."""
+@contextlib.contextmanager
+def kernel_env(kernel: str | None) -> Iterator[None]:
+    """While active, RAYFARM_KERNEL is `kernel` (the hits stage Worlds get; None: untouched)."""
     saved = os.environ.get("RAYFARM_KERNEL")
     if kernel is not None:
         os.environ["RAYFARM_KERNEL"] = kernel
     try:
-        with keeping_meshes():
-            t0 = time.perf_counter()
-            world = world_mod.World(scene)
-            return world, time.perf_counter() - t0
+        yield
     finally:
-        if kernel is not None:
-            if saved is None:
-                os.environ.pop("RAYFARM_KERNEL", None)
-            else:
-                os.environ["RAYFARM_KERNEL"] = saved
+        if kernel is not None and saved is None:
+            os.environ.pop("RAYFARM_KERNEL", None)
+        elif kernel is not None:
+            os.environ["RAYFARM_KERNEL"] = saved
+
+
+def build_world(scene: Any, kernel: str | None = None) -> tuple[world_mod.World, float]:
+    """World(scene) with meshes that keep their arrays, and the seconds it took; `kernel` sets
+    RAYFARM_KERNEL for the build (None: as the environment has it)."""
+    with keeping_meshes(), kernel_env(kernel):
+        t0 = time.perf_counter()
+        world = world_mod.World(scene)
+        return world, time.perf_counter() - t0
 
 
 def world_meshes(world: world_mod.World) -> list[tuple[str, np.ndarray, np.ndarray]]:

@@ -20,14 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from floor import count_upfront, neighbour_stats
+from floor import count_upfront, kernel_env, neighbour_stats
 
 from tracer.geometry import proxies
 from tracer.render import render_tile
@@ -52,19 +51,15 @@ def icosphere_faces(level: int) -> int:
 def measure_level(scene: Any, level: int, tile: int = TILE) -> tuple[dict[str, Any], np.ndarray]:
     """Build and render `scene` with SPHERE_SUBDIVISIONS = level; (numbers, image). Hulls are
     the numpy hits stage's, so the World is built with RAYFARM_KERNEL=numpy."""
-    saved = proxies.SPHERE_SUBDIVISIONS, os.environ.get("RAYFARM_KERNEL")
+    saved = proxies.SPHERE_SUBDIVISIONS
     proxies.SPHERE_SUBDIVISIONS = level
-    os.environ["RAYFARM_KERNEL"] = "numpy"
     try:
-        t0 = time.perf_counter()
-        world = World(scene)
-        build_s = time.perf_counter() - t0
+        with kernel_env("numpy"):
+            t0 = time.perf_counter()
+            world = World(scene)
+            build_s = time.perf_counter() - t0
     finally:
-        proxies.SPHERE_SUBDIVISIONS = saved[0]
-        if saved[1] is None:
-            os.environ.pop("RAYFARM_KERNEL", None)
-        else:
-            os.environ["RAYFARM_KERNEL"] = saved[1]
+        proxies.SPHERE_SUBDIVISIONS = saved
     geo = world.geometry
     geo.counters.__init__()
     upfront = count_upfront(geo)

@@ -125,7 +125,7 @@ def cmd_render(args) -> int:
     for kind in ("eye", "shadow", "reflected", "refracted"):
         meta[f"rayfarm:rays_{kind}"] = int(stats.get(kind, 0))
     meta["rayfarm:rays_embree"] = int(stats.get("embree_rays", 0))
-    meta["rayfarm:kernel"] = kernel.split(" ")[0]  # the hits stage: native or numpy
+    meta["rayfarm:kernel"] = "native" if native.load() is not None else "numpy"  # hits stage
     out.parent.mkdir(parents=True, exist_ok=True)
     write_image(out, img, meta)
     if not args.quiet:

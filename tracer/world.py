@@ -402,9 +402,7 @@ class World:
         smooth = None
         n_a, n_s, n_c = geo.n_analytic, geo.n_spheres, geo.n_cones
         counts = np.bincount(kind, minlength=POLYGON + 1)
-        for kd in np.flatnonzero(counts):
-            if kd == 0:  # misses are never passed here
-                continue
+        for kd in np.flatnonzero(counts[1:]) + 1:  # kind 0 (a miss) is never among rows
             whole = counts[kd] == k
             sel = slice(None) if whole else np.flatnonzero(kind == kd)
             i = idx if whole else idx.take(sel)

@@ -81,8 +81,7 @@ class NativeGeometry(Geometry):
         arrays (for their boxes), all in normalised space."""
         self = cls(**{f: getattr(geo, f) for f in geo.__dataclass_fields__})
         self._lib = lib
-        f64 = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
-        i64 = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+        f64, i64 = _c64, _i64
         p = self.polys
         if polygons:
             plo = np.array([v.min(axis=0) for v in polygons])
@@ -136,7 +135,7 @@ class NativeGeometry(Geometry):
         if self.record is not None:
             self.record.append(("closest", o.astype(np.float32), d.astype(np.float32), None))
         h = Hits(*(np.empty(n, t) for t in (np.float64, np.int8, np.int64, np.float64, np.float64)))
-        o, d, origin = _c64(o), _c64(d), np.ascontiguousarray(origin, np.int64)
+        o, d, origin = _c64(o), _c64(d), _i64(origin)
         out = None if outward is None else np.ascontiguousarray(outward, np.bool_)
         start = time.perf_counter()
         tests = self._lib.rf_closest(
@@ -163,7 +162,7 @@ class NativeGeometry(Geometry):
                                 dist.astype(np.float32)))  # fmt: skip
         blocked = np.empty(n, bool)
         o, d, dist = _c64(o), _c64(d), _c64(dist)
-        origin = np.ascontiguousarray(origin, np.int64)
+        origin = _i64(origin)
         out = None if outward is None else np.ascontiguousarray(outward, np.bool_)
         start = time.perf_counter()
         tests = self._lib.rf_occluded(
@@ -184,7 +183,7 @@ class NativeGeometry(Geometry):
         k = len(s.p)
         out = np.empty((k, 3))
         tests = ctypes.c_int64(0)
-        c64, i64 = _c64, (lambda a: np.ascontiguousarray(a, np.int64))  # noqa: E731
+        c64, i64 = _c64, _i64
         start = time.perf_counter()
         shadows = self._lib.rf_local(
             self._world, ctypes.byref(table), k, c64(s.p).ctypes.data, c64(s.ng).ctypes.data,
@@ -218,3 +217,7 @@ def _shading_tables(world) -> tuple:
 
 def _c64(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, np.float64)
+
+
+def _i64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, np.int64)

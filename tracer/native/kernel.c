@@ -409,16 +409,24 @@ void rf_world_free(World *W) {
     free(W);
 }
 
-static inline void start_query(Query *q, const World *W, const double *o, const double *d,
-                               int64_t k, const int64_t *origin, const uint8_t *outward) {
+/* A fresh query for the ray o + t·d (3 doubles each) leaving analytic primitive `origin`. */
+static inline void begin_query(Query *q, const World *W, const double *o, const double *d,
+                               int64_t origin, int outward) {
     memset(q->embree_context, 0xff, sizeof q->embree_context); /* no instance on the stack */
     q->w = W;
     for (int j = 0; j < 3; j++) {
-        q->o[j] = o[3 * k + j];
-        q->d[j] = d[3 * k + j];
+        q->o[j] = o[j];
+        q->d[j] = d[j];
     }
-    q->origin = origin ? origin[k] : -1;
-    q->outward = outward ? outward[k] : 0;
+    q->origin = origin;
+    q->outward = outward;
+    q->tests = 0;
+}
+
+/* begin_query for row k of the (n, 3) arrays o, d and the optional per-row origin, outward. */
+static inline void start_query(Query *q, const World *W, const double *o, const double *d,
+                               int64_t k, const int64_t *origin, const uint8_t *outward) {
+    begin_query(q, W, o + 3 * k, d + 3 * k, origin ? origin[k] : -1, outward ? outward[k] : 0);
 }
 
 static inline void fill_ray(RTCRay *r, const Query *q, float tfar, int64_t k) {
@@ -462,7 +470,6 @@ int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
             }
         }
         q.u = q.v = 0.0f;
-        q.tests = 0;
         fill_ray(&rh.ray, &q, f32_limit(q.best), k);
         rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
         rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
@@ -500,7 +507,6 @@ int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
     int64_t tests = 0;
     for (int64_t k = 0; k < n; k++) {
         start_query(&q, W, o, d, k, origin, outward);
-        q.tests = 0;
         blocked[k] = (uint8_t)occluded1(W, &q, dist[k], k);
         tests += q.tests;
     }
@@ -552,15 +558,8 @@ int64_t rf_local(const World *W, const Shading *S, int64_t k, const double *p, c
             double so[3] = {P[0] + side * G[0], P[1] + side * G[1], P[2] + side * G[2]};
             double reach[3] = {LP[0] - so[0], LP[1] - so[1], LP[2] - so[2]};
             double rd = sqrt(dot3(reach, reach));
-            memset(q.embree_context, 0xff, sizeof q.embree_context);
-            q.w = W;
-            for (int c = 0; c < 3; c++) {
-                q.o[c] = so[c];
-                q.d[c] = reach[c] / rd;
-            }
-            q.origin = prim[i];
-            q.outward = outward;
-            q.tests = 0;
+            double aim[3] = {reach[0] / rd, reach[1] / rd, reach[2] / rd};
+            begin_query(&q, W, so, aim, prim[i], outward);
             int blocked = occluded1(W, &q, rd * S->shadow_reach, i);
             *tests += q.tests;
             shadows++;
