@@ -86,7 +86,7 @@ def same_hits(walk, kern) -> None:
         np.testing.assert_array_equal(getattr(kern, field), getattr(walk, field), err_msg=field)
     for field in ("u", "v"):
         w, k = getattr(walk, field), getattr(kern, field)
-        np.testing.assert_allclose(k, w, rtol=0, atol=1e-5, err_msg=field)
+        np.testing.assert_allclose(k, w, rtol=0, atol=4e-6, err_msg=field)
     assert (walk.kind == TRIANGLE).sum() > 1000  # enough triangle hits to compare
 
 
@@ -96,9 +96,11 @@ def test_every_hit_and_shadow_agrees_bit_for_bit_with_the_numpy_walk(monkeypatch
     them (origin primitive, outward side; half of them into the solid they leave): t, kind,
     index of every hit and every shadow answer are identical. Triangle barycentrics are
     Embree's float32 ones: identical where the walk found the triangle from the ray's own
-    origin, within 1e-5 where it had restarted past a hull face (Embree then saw the float32
-    point o + t·d as origin: float32 rounding of a coordinate, relative to a triangle edge of
-    ~0.1 normalised units, moves them ~1e-6).
+    origin, within 4e-6 where it had restarted past a hull face. Embree then saw the float32
+    point o + t·d as the origin: rounding it (|coordinates| < 2 normalised, so <= 1.2e-7 each,
+    2e-7 in all) moves a barycentric by up to that over the triangle's height, whose smallest in
+    this scene is 0.072 normalised: 2.9e-6, plus Embree's own float32 arithmetic (measured:
+    1.6e-6 at most).
 
     The first rays start outside every hull: the walk tests the hulls holding a ray's origin
     only for the surface the ray leaves and for the eye (the tracer's two kinds of origin), so an
@@ -231,7 +233,8 @@ def test_the_fused_shading_is_the_numpy_shading(monkeypatch):
     shading.local_arrays on every first hit of 20,000 rays, three lights and materials with and
     without diffuse and specular terms: the same shadow-ray count and the same radiance, to the
     last bit except where pow differs (numpy's `**` is AVX-512 SVML on this CPU, libm's pow in C:
-    both within an ulp of the exact power: measured 4.4e-16 relative at most, 1e-14 bounds it)."""
+    each within an ulp of the exact power, so two ulps (4.4e-16) apart at most, which the sums
+    after it cannot grow relative to the result: 1e-15; measured 4.4e-16)."""
     doc = random_doc()
     doc["lights"] = [{"type": "point", "position": [3, 4, 5], "color": [0.8, 0.7, 0.6]},
                      {"type": "point", "position": [-4, 1, -2], "color": [0.3, 0.3, 0.4]},
@@ -259,9 +262,11 @@ def test_the_fused_shading_is_the_numpy_shading(monkeypatch):
     fused = geo.shade(world, s, nf, dh, color, fused_stats)
     arrays = shading.local_arrays(world, s, nf, dh, color, array_stats)
     assert fused_stats == array_stats and array_stats["shadow"] > 20_000
-    np.testing.assert_allclose(fused, arrays, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(fused, arrays, rtol=1e-15, atol=0)
     assert (fused == arrays).all(axis=1).mean() > 0.99  # measured: 99.9 %
-    assert shading.local(world, s, nf, dh, color, {"shadow": 0}) is not None
+    # shading.local takes the fused path, except while rays are recorded (the arrays path
+    # exposes its shadow rays to the record)
+    np.testing.assert_array_equal(shading.local(world, s, nf, dh, color, {"shadow": 0}), fused)
     geo.record = []  # while rays are recorded the arrays path runs (its rays are kept)
     np.testing.assert_array_equal(shading.local(world, s, nf, dh, color, {"shadow": 0}), arrays)
     assert any(kind == "occluded" for kind, *_ in geo.record)
