@@ -44,8 +44,8 @@ from embreex.mesh_construction import TriangleMesh
 
 from tracer import accel
 from tracer import world as world_mod
+from tracer.loading import load_scene
 from tracer.render import render_tile
-from tracer.scene import load_scene
 from tracer.tiles import tile_grid
 from tracer.whitted import new_stats
 

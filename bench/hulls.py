@@ -29,8 +29,8 @@ import numpy as np
 from floor import count_upfront, kernel_env, neighbour_stats
 
 from tracer.geometry import proxies
+from tracer.loading import load_scene
 from tracer.render import render_tile
-from tracer.scene import load_scene
 from tracer.tiles import tile_grid
 from tracer.whitted import new_stats
 from tracer.world import World

@@ -122,7 +122,7 @@ def run_timed(cmd: list[str], cwd: Path | None = None) -> tuple[Any, float]:
 # --- rayfarm -------------------------------------------------------------------------------------
 def load_and_build(nff: Path, size: int, depth: int) -> dict[str, Any]:
     """load_scene and World(scene) in this process, timed separately (seconds)."""
-    from tracer.scene import load_scene
+    from tracer.loading import load_scene
     from tracer.world import World
 
     t0 = time.perf_counter()

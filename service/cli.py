@@ -178,7 +178,8 @@ def scene_files(path: Path) -> tuple[str, list[tuple[str, bytes]]]:
         return "application/zip", []
     if suffix == ".nff":
         return "text/plain", []
-    from tracer.scene import SceneError, load_scene
+    from tracer.loading import load_scene
+    from tracer.scene import SceneError
 
     try:
         scene = load_scene(path)

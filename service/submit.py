@@ -13,7 +13,9 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from tracer.scene import Scene, SceneError, canonical_json, load_scene, mesh_files, scene_hash
+from tracer.identity import canonical_json, mesh_files, scene_hash
+from tracer.loading import load_scene
+from tracer.scene import Scene, SceneError
 from tracer.world import World
 from worker import scene_cache
 from worker.queue import Queue

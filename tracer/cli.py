@@ -49,9 +49,11 @@ def add_render_command(sub) -> None:
 
 def cmd_render(args) -> int:
     from . import native
+    from .identity import scene_hash
     from .imageio import write_image
+    from .loading import load_scene
     from .parallel import render_parallel
-    from .scene import SceneError, load_scene, scene_hash
+    from .scene import SceneError
     from .tiles import auto_tile_size
 
     out = Path(args.output)

@@ -7,7 +7,7 @@ import tempfile
 from collections import OrderedDict
 from pathlib import Path, PurePosixPath
 
-from tracer.scene import load_scene
+from tracer.loading import load_scene
 from tracer.world import World
 
 from .queue import Queue

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from ..scene import Scene, SceneError, load_scene
+from ..loading import load_scene
+from ..scene import Scene, SceneError
 from .nff import NFF_KA, NO_HIGHLIGHT, parse_nff, parse_nff_located
 
 __all__ = ["FORMATS", "convert_file", "dump_json", "nff_to_scene", "scene_to_nff"]

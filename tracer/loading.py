@@ -1,0 +1,208 @@
+"""Reading a scene: a path, text, bytes or a dict (JSON, YAML or NFF) into a validated Scene.
+
+Formats are told apart by the suffix, an explicit ``kind``, or the text itself (tracer.loaders.nff
+says what looks like NFF). Every problem raises one :class:`SceneError` naming where it is: the
+file, the line and column of a syntax error, or the dotted path of a field.
+"""
+
+import functools
+import json
+import os
+import re
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from .loaders.nff import looks_like_nff, parse_nff_located
+from .scene import OBJECT_TYPES, Scene, raw_polygon_issues
+from .scene_errors import SceneError, convert_errors
+
+__all__ = ["load_scene"]
+
+
+# -- parsing ---------------------------------------------------------------------------------------
+@functools.cache
+def _yaml_loader() -> type:
+    """SafeLoader reading ``1e3`` and ``4.5e1`` as numbers (YAML 1.2), rejecting duplicate keys.
+    Made (and yaml imported) on the first YAML scene: JSON and NFF never pay for it."""
+    import yaml
+
+    class YamlLoader(yaml.SafeLoader):
+        def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+            seen: set[str] = set()
+            for key_node, _ in node.value:
+                if isinstance(key_node, yaml.ScalarNode) and key_node.value != "<<":
+                    if key_node.value in seen:
+                        raise yaml.constructor.ConstructorError(
+                            "while constructing a mapping",
+                            node.start_mark,
+                            f"found duplicate key {key_node.value!r}",
+                            key_node.start_mark,
+                        )
+                    seen.add(key_node.value)
+            return super().construct_mapping(node, deep=deep)
+
+    YamlLoader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+        list("-+0123456789"),
+    )
+    return YamlLoader
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _json_pairs(pairs: list[tuple[str, Any]]) -> dict:
+    out: dict = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
+def _parse_json(text: str, name: str) -> Any:
+    try:
+        return json.loads(text, object_pairs_hook=_json_pairs)
+    except json.JSONDecodeError as exc:
+        raise SceneError.at(
+            name, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from None
+    except _DuplicateKey as exc:
+        raise SceneError.at(name, f"invalid JSON: duplicate key {exc.args[0]!r}") from None
+
+
+def _parse_yaml(text: str, name: str) -> Any:
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_yaml_loader())  # a SafeLoader subclass
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        what = exc.problem or exc.context or "syntax error"
+        raise SceneError.at(name, f"invalid YAML{where}: {what}") from None
+    except yaml.YAMLError as exc:
+        raise SceneError.at(name, f"invalid YAML: {exc}") from None
+
+
+def _parse_text(text: str, kind: str | None, name: str) -> Any:
+    if kind == "json":
+        return _parse_json(text, name)
+    if kind == "yaml":
+        return _parse_yaml(text, name)
+    if text.lstrip().startswith("{"):
+        try:
+            return _parse_json(text, name)
+        except SceneError as json_error:  # maybe a YAML flow mapping
+            try:
+                return _parse_yaml(text, name)
+            except SceneError:
+                raise json_error from None
+    return _parse_yaml(text, name)
+
+
+def _decode(data: bytes, name: str) -> str:
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SceneError.at(name, f"not UTF-8 text (bad byte at offset {exc.start})") from None
+
+
+_SUFFIXES = {".json": "json", ".yaml": "yaml", ".yml": "yaml"}
+
+
+def _is_path(source: str) -> bool:
+    if "\n" in source or source.lstrip().startswith("{"):
+        return False
+    if Path(source).suffix.lower() in _SUFFIXES:
+        return True
+    try:
+        return Path(source).is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def load_scene(
+    source: str | os.PathLike[str] | bytes | Mapping[str, Any],
+    base_dir: str | os.PathLike[str] | None = None,
+    *,
+    kind: str | None = None,
+) -> Scene:
+    """Load and validate a scene-v1 document.
+
+    ``source`` is a path (``.json``, ``.yaml``, ``.yml``, ``.nff``), a dict, or the document itself
+    as str or bytes (JSON, YAML or NFF); a str is taken as a path when it is one line ending in one
+    of those suffixes or naming an existing file. ``kind`` ('json', 'yaml' or 'nff') overrides the
+    suffix or the detection; without it, text is NFF when it starts (after comments) with ``v``
+    and ``from``, or with an NFF entity letter and a number (see tracer.loaders.nff). For a path,
+    ``base_dir`` defaults to the file's folder. Any problem raises :class:`SceneError`.
+    """
+    # NFF (tracer.loaders.nff): explicit kind, a .nff suffix, or NFF-looking text
+    if kind not in (None, "json", "yaml", "nff"):
+        raise ValueError(f"load_scene: kind must be 'json', 'yaml' or 'nff', not {kind!r}")
+    relocate = None  # NFF only: adds line numbers to validation errors
+
+    def parse(text: str, text_kind: str | None) -> Any:
+        nonlocal relocate
+        if text_kind == "nff" or (text_kind is None and looks_like_nff(text)):
+            doc, relocate = parse_nff_located(text, name)
+            return doc
+        return _parse_text(text, text_kind, name)
+
+    def nff_path(s: str) -> bool:
+        return "\n" not in s and s.strip().lower().endswith(".nff")
+
+    name = "document"
+    if isinstance(source, Scene):
+        return source if base_dir is None else source.with_base_dir(base_dir)
+    if isinstance(source, Mapping):
+        data: Any = source
+    elif isinstance(source, bytes | bytearray | memoryview):
+        data = parse(_decode(bytes(source), name), kind)
+    elif isinstance(source, os.PathLike) or (
+        isinstance(source, str) and (_is_path(source) or nff_path(source))
+    ):
+        path = Path(source)
+        name = str(path)
+        path_kind = kind or ("nff" if path.suffix.lower() == ".nff" else None)
+        path_kind = path_kind or _SUFFIXES.get(path.suffix.lower())
+        if path_kind is None:
+            raise SceneError.at(
+                name, "unsupported scene file type (use .json, .yaml, .yml or .nff)"
+            )
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            raise SceneError.at(name, "scene file not found") from None
+        except OSError as exc:
+            raise SceneError.at(
+                name, f"cannot read the scene file: {exc.strerror or exc}"
+            ) from None
+        data = parse(_decode(raw, name), path_kind)
+        if base_dir is None:
+            base_dir = path.absolute().parent
+    elif isinstance(source, str):
+        data = parse(source, kind)
+    else:
+        raise TypeError(f"load_scene: unsupported source type {type(source).__name__}")
+
+    if not isinstance(data, Mapping):
+        got = "an empty document" if data is None else f"a {type(data).__name__}"
+        raise SceneError.at(name, f"the scene must be a JSON/YAML object (mapping), got {got}")
+    try:
+        scene = Scene.model_validate(dict(data))
+    except ValidationError as exc:
+        errors = convert_errors(exc, Scene, OBJECT_TYPES)
+        # the batched polygon checks run after field validation: report them with the rest
+        known = {e["loc"] for e in errors}
+        errors += [{"loc": loc, "msg": msg} for loc, msg in raw_polygon_issues(data)
+                   if loc not in known]  # fmt: skip
+        raise SceneError(relocate(errors) if relocate else errors) from None
+    if base_dir is not None:
+        scene._base_dir = Path(base_dir)
+    return scene
