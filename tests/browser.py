@@ -1,5 +1,5 @@
 """Helpers for the dashboard's browser tests: headless Chromium through playwright-python,
-canvas sampling and screenshots (the API server they drive: farm.ApiServer).
+canvas sampling and screenshots (the API server they drive: farm_harness.ApiServer).
 
 Chromium is Debian's (`apt-get install chromium`, see `make browser`), never a browser that
 playwright downloads; it runs with the flags below, so it makes no connection but to the test's

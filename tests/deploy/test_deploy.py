@@ -38,7 +38,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
 DOCKERFILE = DEPLOY / "Dockerfile"
 DOCKERIGNORE = DEPLOY / "Dockerfile.dockerignore"
@@ -300,7 +300,7 @@ def test_dockerfile_lint_catches(change, expect):
 
 def test_dockerignore_keeps_the_context_small_and_complete():
     patterns = dockerignore_patterns(DOCKERIGNORE.read_text())
-    for heavy in (".venv/bin/python", ".git/HEAD", "out/demo.png", "tests/test_api.py",
+    for heavy in (".venv/bin/python", ".git/HEAD", "out/demo.png", "tests/service/test_api.py",
                   "tracer/__pycache__/x.pyc", "bench/results/farm.json"):  # fmt: skip
         assert ignored(heavy, patterns), heavy
     for needed in ("pyproject.toml", "README.md", "tracer/render.py", "service/dashboard/app.js",

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from farm import (
+from farm_harness import (
     LEASE_MS,
     Reconciler,
     Workers,

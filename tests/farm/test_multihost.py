@@ -39,7 +39,7 @@ from pathlib import Path
 import httpx
 import pytest
 import redis
-from farm import assert_exactly_once, assert_identical, pending_tiles, tile_events, wait_for
+from farm_harness import assert_exactly_once, assert_identical, pending_tiles, tile_events, wait_for
 
 from scenes import feature_scene
 from tracer import native
@@ -50,7 +50,7 @@ from tracer.world import World
 from worker.queue import Queue
 from worker.redis_server import find_redis_server
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SUBNET = "10.213.77"
 HOSTS = {"redis": 1, "api": 2, "w1": 11, "w2": 12, "ctl": 100}
 REDIS_PORT = 6390

@@ -231,7 +231,7 @@ def test_server_dies_with_its_parent(tmp_path):
         ],
         stdout=subprocess.PIPE,
         text=True,
-        cwd=Path(__file__).resolve().parents[1],
+        cwd=Path(__file__).resolve().parents[2],
     )
     try:
         pid = int(parent.stdout.readline())

@@ -18,7 +18,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
-from farm import ApiServer
+from farm_harness import ApiServer
 
 from scenes import feature_scene
 from service.settings import Settings

@@ -23,7 +23,7 @@ from browser import (
     shot,
     write_scene,
 )
-from farm import HEARTBEAT_S, ApiServer, Workers
+from farm_harness import HEARTBEAT_S, ApiServer, Workers
 
 from scenes import feature_scene
 from service.settings import Settings

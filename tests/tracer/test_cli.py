@@ -150,7 +150,7 @@ def test_jpg_output_is_refused(scene_file, tmp_path):
 def test_render_picks_bigger_tiles_for_one_sample_per_pixel():
     """The default tile edge: 128 where 64x64 tiles would hold fewer than 16,384 camera rays
     and the image still gives every worker four tiles, else 64 (the image never depends on it:
-    tests/test_images.py)."""
+    tests/tracer/test_images.py)."""
     from tracer.tiles import auto_tile_size
 
     assert auto_tile_size(512, 512, 1, 2) == 128  # 16 tiles of 16,384 rays

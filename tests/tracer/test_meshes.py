@@ -25,7 +25,7 @@ from tracer.world import World
 
 pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
 
-BUNNY = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "meshes" / "stanford-bunny.obj"
+BUNNY = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "meshes" / "stanford-bunny.obj"
 
 
 def scene_doc(objects, materials, eye, look_at, width=64, height=48, fov=40.0, light=None):

@@ -22,7 +22,7 @@ from tracer.render import render_image
 from tracer.scene import load_scene
 from tracer.world import SPAWN_EPS, World
 
-SPD = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "spd" / "nff"
+SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
 
 needs_native = pytest.mark.skipif(
     native.mode() == "numpy" or native.load() is None,

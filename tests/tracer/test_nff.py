@@ -21,7 +21,7 @@ from tracer.render import render_image
 from tracer.scene import SceneError, load_scene
 from tracer.world import World
 
-SPD = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "spd" / "nff"
+SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
 needs_spd = pytest.mark.skipif(not SPD.is_dir(), reason=f"no SPD scenes at {SPD}")
 
 VIEW = """v

@@ -1,15 +1,15 @@
 """The stability suite: small scenes where ray tracers' numerics fail, against the float64 oracle.
 
-Each case renders a small scene with the tracer (16x16 tiles) and, where tests/reference_tracer.py
-supports it, with the oracle (float64, one ray at a time, the same spawn offset as the tracer:
-OFFSET_REL = SPAWN_EPS / 2, as tests/test_images.py does). Every render asserts that no pixel is
-NaN or infinite.
+Each case renders a small scene with the tracer (16x16 tiles) and, where
+tests/reference_tracer.py supports it, with the oracle (float64, one ray at a time, the same spawn
+offset as the tracer: OFFSET_REL = SPAWN_EPS / 2, as tests/tracer/test_images.py does). Every
+render asserts that no pixel is NaN or infinite.
 
 Tolerances: ``ATOL`` = 1e-6 where the tracer and the oracle take the same decisions (the float32
 image carries 6e-8 relative; Embree's float32 is refined in float64): that is the bound of
-tests/test_images.py. Where a case is built so that a few pixels sit exactly on a decision (a ray
-exactly tangent, exactly at the critical angle), those pixels are named and may differ; every other
-pixel must agree to ATOL.
+tests/tracer/test_images.py. Where a case is built so that a few pixels sit exactly on a decision
+(a ray exactly tangent, exactly at the critical angle), those pixels are named and may differ;
+every other pixel must agree to ATOL.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from tracer.world import SPAWN_EPS, World
 
 pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
 
-SPD = Path(__file__).resolve().parents[2] / "shared" / "scenes" / "spd" / "nff"
+SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
 ATOL = 1e-6  # tracer vs float64 oracle where both take the same decisions (module docstring)
 
 
@@ -602,10 +602,11 @@ def test_no_acne_at_any_scale(contact_oracle, scale, shift):
     """The contact scene scaled and moved, against the oracle at scale 1 (the oracle's own
     offsets are relative to a size of at least 1, so it cannot be run at 1e-4). Acne — a surface
     shadowing or reflecting itself — changes a pixel by a light's share, >= 0.05 here; float64
-    rounding of the normalised-space map moves pixels by < 1e-5 (tests/test_images.py). So: the
-    share of pixels off by more than 1e-3 (acne) is exactly 0, and all but the silhouette-grazing
-    ones agree to 1e-5. Each shift is an even number of checker cells (0.5·scale) on every axis:
-    the world-anchored checker maps onto itself (1e5 at scale 1e6 would move it by 0.2 cell)."""
+    rounding of the normalised-space map moves pixels by < 1e-5 (tests/tracer/test_images.py).
+    So: the share of pixels off by more than 1e-3 (acne) is exactly 0, and all but the
+    silhouette-grazing ones agree to 1e-5. Each shift is an even number of checker cells
+    (0.5·scale) on every axis: the world-anchored checker maps onto itself (1e5 at scale 1e6
+    would move it by 0.2 cell)."""
     doc = transformed(contact_doc(), scale, (shift, shift, shift))  # the floor stays off y = 0
     img = render(doc)
     d = np.abs(img - contact_oracle).max(axis=2)
