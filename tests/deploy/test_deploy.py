@@ -837,7 +837,7 @@ def test_healthcheck_stuck_tile(redis_server, redis_client, tmp_path):
 
 def test_healthcheck_real_worker(redis_server, redis_client, tmp_path):
     """A real `rayfarm worker`: healthy while it runs, unhealthy once stopped past its TTL."""
-    from farm import Workers
+    from farm_harness import Workers
 
     from worker.queue import Queue
 
