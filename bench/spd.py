@@ -132,14 +132,13 @@ def load_and_build(nff: Path, size: int, depth: int) -> dict[str, Any]:
     t2 = time.perf_counter()
     world = World(scene)
     t3 = time.perf_counter()
-    geo = world.geometry
+    prims = world.prims
     out = {
         "load_s": t1 - t0,
         "build_s": t3 - t2,
         "objects": len(scene.objects),
-        "exact_triangles": geo.n_exact,
-        "analytic": geo.n_analytic,
-        "embree_faces": int(geo.n_exact + len(geo.hull_owner)),
+        "exact_triangles": prims.n_triangles,
+        "analytic": prims.n_analytic,
     }
     del world, scene
     return out

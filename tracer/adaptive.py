@@ -31,15 +31,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sampling import progressive_offsets
+from .sampling import BATCH_SAMPLES, progressive_offsets
 from .tiles import Rect
 from .whitted import trace
-
-BATCH_SAMPLES = 16384  # samples traced together; bounds memory, never changes the result
+from .world import World
 
 
 def sample_sums(
-    world, rows: np.ndarray, cols: np.ndarray, first: int, count: int, stats: dict
+    world: World, rows: np.ndarray, cols: np.ndarray, first: int, count: int, stats: dict
 ) -> tuple[np.ndarray, np.ndarray]:
     """(Σ rgb, Σ rgb²), float64 (k, 3) each, of samples first .. first+count−1 of the k pixels
     (rows, cols) (k,), summed in sample order."""
@@ -88,7 +87,7 @@ def neighbour_contrast(means: np.ndarray) -> np.ndarray:
 
 
 def render_tile_adaptive(
-    world,
+    world: World,
     rect: Rect,
     stats: dict,
     min_spp: int,

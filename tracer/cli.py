@@ -95,12 +95,10 @@ def cmd_render(args) -> int:
         bar.update(done - bar.n)
 
     try:
-        kernel = native.describe()
-    except (RuntimeError, ValueError) as err:  # RAYFARM_KERNEL=native that cannot build, or a typo
+        native.load()
+    except RuntimeError as err:  # the compiled kernel is missing or cannot load: names the fix
         print(f"rayfarm: {err}", file=sys.stderr)
         return 2
-    if kernel != "native" and not args.quiet and native.mode() != "numpy":
-        print(f"rayfarm: note: tracing with the {kernel}", file=sys.stderr)
     tile = args.tile_size or auto_tile_size(
         scene.image.width, scene.image.height, scene.image.spp, args.workers
     )
@@ -127,7 +125,7 @@ def cmd_render(args) -> int:
     for kind in ("eye", "shadow", "reflected", "refracted"):
         meta[f"rayfarm:rays_{kind}"] = int(stats.get(kind, 0))
     meta["rayfarm:rays_embree"] = int(stats.get("embree_rays", 0))
-    meta["rayfarm:kernel"] = "native" if native.load() is not None else "numpy"  # hits stage
+    meta["rayfarm:kernel"] = "native"  # the hits stage (the only one since the numpy walk went)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_image(out, img, meta)
     if not args.quiet:

@@ -14,16 +14,16 @@ from collections.abc import Callable, Iterator
 import numpy as np
 
 from .render import render_tile
+from .scene import Scene
 from .tiles import Rect, tile_grid
 from .whitted import new_stats
+from .world import World
 
-_WORLD = None
+_WORLD: World | None = None
 
 
-def _init(scene) -> None:
+def _init(scene: Scene) -> None:
     global _WORLD
-    from .world import World
-
     _WORLD = World(scene)
 
 
@@ -32,18 +32,18 @@ def _work(rect: Rect):
     start = time.perf_counter()
     pixels = render_tile(_WORLD, rect, stats)
     stats["seconds"] = time.perf_counter() - start
-    stats.update(_WORLD.geometry.counters.as_dict())
-    _WORLD.geometry.counters.__init__()  # counters are per tile from here on
+    stats.update(_WORLD.hits.counters.as_dict())
+    _WORLD.hits.counters.__init__()  # counters are per tile from here on
     return rect, pixels, stats
 
 
-def render_tiles(scene, tile_size: int = 64, workers: int | None = None) -> Iterator[tuple]:
+def render_tiles(scene: Scene, tile_size: int = 64, workers: int | None = None) -> Iterator[tuple]:
     """Yield (rect, pixels, stats) for every tile, in completion order.
 
-    Where the OS can fork, the World (and its Embree BVH, committed by one query first) is built
-    once here and the worker processes inherit it: no per-process import or build. Traversal
-    (rtcIntersect1 / rtcOccluded1) needs none of Embree's build threads, so it is fork-safe once
-    the BVH exists. Elsewhere each process of a spawn pool builds its own."""
+    Where the OS can fork, the World (and its Embree BVH, built with it) is built once here and
+    the worker processes inherit it: no per-process import or build. Traversal (rtcIntersect1 /
+    rtcOccluded1) needs none of Embree's build threads, so it is fork-safe once the BVH exists.
+    Elsewhere each process of a spawn pool builds its own."""
     tiles = tile_grid(scene.image.width, scene.image.height, tile_size)
     workers = workers or os.cpu_count() or 1
     if workers == 1:
@@ -52,7 +52,6 @@ def render_tiles(scene, tile_size: int = 64, workers: int | None = None) -> Iter
         return
     if "fork" in mp.get_all_start_methods():
         _init(scene)
-        _WORLD.geometry.commit()
         with mp.get_context("fork").Pool(workers) as pool:
             yield from pool.imap_unordered(_work, tiles, chunksize=1)
         return
@@ -61,7 +60,7 @@ def render_tiles(scene, tile_size: int = 64, workers: int | None = None) -> Iter
 
 
 def render_parallel(
-    scene,
+    scene: Scene,
     tile_size: int = 64,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,

@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from .adaptive import render_tile_adaptive
-from .sampling import pixel_offsets
-from .tiles import Rect, as_rect
+from .sampling import BATCH_SAMPLES, pixel_offsets
+from .tiles import Rect, as_rect, tile_grid
 from .whitted import new_stats, trace
+from .world import World
 
-BATCH_SAMPLES = 16384  # samples traced together; bounds memory, never changes the result
 
-
-def render_tile(world, rect: Rect | tuple[int, int, int, int], stats: dict | None = None):
+def render_tile(world: World, rect: Rect | tuple[int, int, int, int], stats: dict | None = None):
     """Linear RGB float32 (h, w, 3) of the pixels in rect = (x0, y0, x1, y1), half-open.
 
     `stats`, when given, gets ray counts added (eye, shadow, reflected, refracted). With
@@ -22,8 +21,7 @@ def render_tile(world, rect: Rect | tuple[int, int, int, int], stats: dict | Non
     if not (0 <= rect.x0 < rect.x1 <= world.width and 0 <= rect.y0 < rect.y1 <= world.height):
         raise ValueError(f"{rect} is not inside the {world.width}x{world.height} image")
     stats = new_stats() if stats is None else stats
-    adaptive = getattr(getattr(world, "scene", None), "image", None)
-    adaptive = getattr(adaptive, "adaptive", None)
+    adaptive = world.scene.image.adaptive
     if adaptive is not None:  # image.adaptive: tracer/adaptive.py
         return render_tile_adaptive(
             world, rect, stats, adaptive.min_spp, adaptive.max_spp, adaptive.threshold
@@ -47,10 +45,8 @@ def render_tile(world, rect: Rect | tuple[int, int, int, int], stats: dict | Non
     return out.reshape(rect.height, rect.width, 3)
 
 
-def render_image(world, tile_size: int = 64, stats: dict | None = None) -> np.ndarray:
+def render_image(world: World, tile_size: int = 64, stats: dict | None = None) -> np.ndarray:
     """The whole image, tile by tile, in this process."""
-    from .tiles import tile_grid
-
     img = np.empty((world.height, world.width, 3), dtype=np.float32)
     for t in tile_grid(world.width, world.height, tile_size):
         img[t.y0 : t.y1, t.x0 : t.x1] = render_tile(world, t, stats)

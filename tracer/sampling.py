@@ -12,6 +12,10 @@ import math
 
 import numpy as np
 
+# samples traced together: each pass's fixed cost is shared; it bounds memory and never changes
+# the result
+BATCH_SAMPLES = 16_384
+
 _M1 = np.uint32(0x7FEB352D)
 _M2 = np.uint32(0x846CA68B)
 

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
-from .vec import dot, keep, max_abs, take
+from .native.hits import ShadingTable
+from .spawn import SHADOW_BIAS, SPAWN_EPS, spawn
+from .surfaces import Surface
+from .vec import dot, keep, take
+from .world import World
 
-SHADOW_BIAS = 1e-9  # occluders must lie this much (relative) short of the light
+_tables: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # World → its ShadingTable
 
 
-def surface_color(world, mat: np.ndarray, p_local: np.ndarray) -> np.ndarray:
+def surface_color(world: World, mat: np.ndarray, p_local: np.ndarray) -> np.ndarray:
     """The material colour, or its checker colour, at each point (k, 3)."""
     m = world.materials
     c = take(m.color, mat)
@@ -23,46 +29,41 @@ def surface_color(world, mat: np.ndarray, p_local: np.ndarray) -> np.ndarray:
     return c
 
 
-def offset_origin(p: np.ndarray, ng: np.ndarray, toward: np.ndarray, eps: float) -> np.ndarray:
-    """p pushed off its surface along ng, to the side direction `toward` travels.
-
-    The push is relative to the point's magnitude (Embree traces in float32) and, in the scene's
-    normalised space, to the scene's size: no acne at any scale."""
-    return spawn(p, ng, toward, eps)[0]
-
-
-def spawn(p: np.ndarray, ng: np.ndarray, toward: np.ndarray, eps: float):
-    """(offset origin, outward): outward is True where `toward` leaves by ng's side."""
-    outward = dot(ng, toward) >= 0.0
-    side = np.where(outward, eps, -eps) * np.maximum(1.0, max_abs(p))
-    return p + side[:, None] * ng, outward
-
-
-def local(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict) -> np.ndarray:
+def local(
+    world: World, s: Surface, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
+) -> np.ndarray:
     """ka·C·ambient + Σ unshadowed lights [kd·C·max(0, N·L) + ks·max(0, R·V)^n]·light (k, 3).
 
     n: unit shading normal facing against the ray d. No shadow ray is cast toward a light behind
     the surface (N·L <= 0) or from a material with kd = ks = 0: such a light adds nothing.
-    R·V is evaluated as 2(N·L)(N·V) − L·V, the same quantity without building R. Under the native
-    hits stage this runs fused in its kernel (NativeGeometry.shade), else as local_arrays."""
-    fused = getattr(world.geometry, "shade", None)
-    if fused is not None and world.geometry.record is None:  # the native kernel's (hits.py)
-        return fused(world, s, n, d, color, stats)
-    return local_arrays(world, s, n, d, color, stats)
+    R·V is evaluated as 2(N·L)(N·V) − L·V, the same quantity without building R. It runs fused
+    in the compiled kernel (NativeHits.shade) from this module's table of the scene, except while
+    the hits stage records its rays (bench/floor.py), which needs the shadow rays as arrays: then
+    as local_arrays."""
+    if world.hits.record is not None:
+        return local_arrays(world, s, n, d, color, stats)
+    table = _tables.get(world)
+    if table is None:
+        m = world.materials
+        table = _tables[world] = ShadingTable(
+            m.ka, m.kd, m.ks, m.shininess, world.ambient, world.light_pos, world.light_color,
+            SPAWN_EPS, 1.0 - SHADOW_BIAS,
+        )  # fmt: skip
+    return world.hits.shade(table, s, n, d, color, stats)
 
 
-def local_arrays(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict):
-    """local() as numpy passes over the arrays, its shadow rays as one occlusion batch (the numpy
-    hits stage's shading, and the reference for the native kernel's fused one)."""
-    from .world import SPAWN_EPS
-
+def local_arrays(
+    world: World, s: Surface, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict
+) -> np.ndarray:
+    """local() as numpy passes over the arrays, its shadow rays as one occlusion batch: the
+    reference the kernel's fused shading is tested against."""
     mats = world.materials
     mat = s.mat
     kd, ks = mats.kd.take(mat), mats.ks.take(mat)
     out = (mats.ka.take(mat)[:, None] * color) * world.ambient
     lit_material = (kd > 0.0) | (ks > 0.0)
     ndv = -dot(n, d)
-    # one shadow batch for every light (one hull walk, its per-step cost shared by all lights)
+    # one shadow batch for every light
     segs = []
     for j in range(len(world.light_pos)):
         to_light = world.light_pos[j] - s.p
@@ -77,14 +78,14 @@ def local_arrays(world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stat
     lv_all = np.concatenate([lv for _, _, lv, _ in segs])
     rows_all = np.concatenate([rows for _, rows, _, _ in segs])
     light = np.concatenate([np.full(rows.size, j) for j, rows, _, _ in segs])
-    origin, outward = spawn(take(s.p, rows_all), take(s.ng, rows_all), lv_all, SPAWN_EPS)
+    origin, outward = spawn(take(s.p, rows_all), take(s.ng, rows_all), lv_all)
     # the shadow segment runs from the offset origin to the light itself
     reach = world.light_pos.take(light, axis=0) - origin
     reach_d = np.sqrt(dot(reach, reach))
     with np.errstate(invalid="ignore", divide="ignore"):
         aim = reach / reach_d[:, None]
-    blocked = world.geometry.occluded(
-        origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows_all), outward, light=light
+    blocked = world.hits.occluded(
+        origin, aim, reach_d * (1.0 - SHADOW_BIAS), s.prim.take(rows_all), outward
     )
     stats["shadow"] += rows_all.size
     at = 0

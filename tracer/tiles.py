@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .sampling import BATCH_SAMPLES
+
 
 @dataclass(frozen=True)
 class Rect:
@@ -42,14 +44,11 @@ def tile_grid(width: int, height: int, tile_size: int) -> list[Rect]:
     ]
 
 
-BATCH_RAYS = 16_384  # camera rays a tile should hold: each numpy pass's fixed cost is shared
-
-
 def auto_tile_size(width: int, height: int, spp: int, workers: int) -> int:
     """`rayfarm render`'s default tile edge: 64, or 128 where 64x64 tiles would hold fewer than
-    BATCH_RAYS camera rays (spp < 4) and the image still makes >= 4 tiles per worker. Measured
+    BATCH_SAMPLES camera rays (spp < 4) and the image still makes >= 4 tiles per worker. Measured
     at 512x512, spp 1, 2 workers: rings_s7 4.01 -> 3.41 s, balls_s4 1.80 -> 1.47 s."""
-    if 64 * 64 * spp >= BATCH_RAYS:
+    if 64 * 64 * spp >= BATCH_SAMPLES:
         return 64
     tiles_128 = -(-width // 128) * -(-height // 128)
     return 128 if tiles_128 >= 4 * workers else 64

@@ -17,7 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from . import shading
+from .spawn import spawn
+from .surfaces import surfaces
 from .vec import dot, take
+from .world import World
 
 RAY_KINDS = ("eye", "shadow", "reflected", "refracted")
 
@@ -33,31 +36,28 @@ def _accumulate(out: np.ndarray, sample: np.ndarray, rgb: np.ndarray) -> None:
 
 
 def trace(
-    world, o: np.ndarray, d: np.ndarray, stats: dict, min_weight: float | None = None
+    world: World, o: np.ndarray, d: np.ndarray, stats: dict, min_weight: float | None = None
 ) -> np.ndarray:
     """Radiance (n, 3) float64 of unit rays o (n, 3) + t·d (n, 3) (normalised space).
 
     `stats` gets the rays traced added (eye = n; shadow, reflected, refracted: see shading.local
     and below; a kt ray that total internal reflection turns back counts as refracted).
     `min_weight` overrides the scene's ``image.min_weight`` (adaptive depth, module docstring)."""
-    from .world import SPAWN_EPS
-
     if min_weight is None:
-        image = getattr(getattr(world, "scene", None), "image", None)
-        min_weight = float(getattr(image, "min_weight", 0.0))
+        min_weight = float(world.scene.image.min_weight)
 
     n = len(o)
     out = np.zeros((n, 3))
     sample = np.arange(n)  # which output row each ray adds to
     weight = np.ones(n)  # product of kr / kt along the ray's path
-    origin = np.full(n, -1, np.int64)  # analytic primitive each ray leaves from
+    origin = np.full(n, -1, np.int64)  # primitive each ray leaves from (tracer/hits.py)
     outward = None  # whether it leaves that primitive's outer side
     mats = world.materials
     stats["eye"] += n
     for depth in range(world.max_depth + 1):
         if len(o) == 0:
             break
-        hits = world.geometry.closest(o, d, origin, outward)
+        hits = world.hits.closest(o, d, origin, outward)
         miss = hits.kind == 0
         if miss.any():
             _accumulate(out, sample[miss], weight[miss][:, None] * world.background)
@@ -65,7 +65,7 @@ def trace(
         if rows.size == 0:
             break
         dh = take(d, rows)
-        s = world.surface(hits, rows, take(o, rows), dh)
+        s = surfaces(world.prims, hits, rows, take(o, rows), dh)
         facing = np.where(dot(s.ns, dh) > 0.0, -1.0, 1.0)
         nf = s.ns * facing[:, None]
         color = shading.surface_color(world, s.mat, s.p)
@@ -88,7 +88,7 @@ def trace(
         stats["refracted"] += refr.size
         new_d = np.concatenate([rd, td])
         both = np.concatenate([refl, refr])
-        o, outward = shading.spawn(take(s.p, both), take(s.ng, both), new_d, SPAWN_EPS)
+        o, outward = spawn(take(s.p, both), take(s.ng, both), new_d)
         d = new_d
         weight = np.concatenate([w.take(refl) * kr.take(refl), w.take(refr) * kt.take(refr)])
         sample = srow.take(both)

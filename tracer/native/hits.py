@@ -1,19 +1,22 @@
-"""Geometry whose closest-hit and occlusion queries run in the compiled kernel (kernel.c).
+"""The hits stage (tracer/hits.py's interface) answered by the compiled kernel (kernel.c).
 
-Same tables, same answers as tracer/intersect.py's Geometry (the numpy hull walk), from one
-Embree scene holding the exact triangles and every analytic primitive as user geometry: no hulls,
-no walk, no neighbour lists. Planes (a handful of infinite surfaces) are tested before Embree.
+One Embree 4 scene holds the exact triangles and every sphere, cone and non-convex polygon as
+user geometry, intersected in float64 by the operations of tracer/geometry/*.py in the same
+order; triangle hits are refined in float64 on the triangle's plane; planes (a handful of
+infinite surfaces) are tested in C before Embree. The kernel also runs local shading fused, its
+shadow rays cast from C (`NativeHits.shade`), from the tables tracer/shading.py builds with
+`shading_table`: the kernel never sees a World.
 """
 
 from __future__ import annotations
 
 import ctypes
 import time
-import weakref
 
 import numpy as np
 
-from ..intersect import Geometry, Hits
+from ..hits import Counters, Hits, Primitives
+from . import load
 
 # user-geometry boxes grow by this much, relative to max(1, |coordinate|) (normalised units), so
 # that Embree's float32 box tests never cut a ray the float64 test would hit: the ray Embree sees
@@ -66,71 +69,61 @@ def cone_boxes(base, axis, height, r0, slope) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(base - e0, apex - e1), np.maximum(base + e0, apex + e1)
 
 
-class NativeGeometry(Geometry):
-    """Geometry answered by kernel.c. Build with `NativeGeometry.build(geo, lib, corners,
-    polygons)` from a Geometry holding the tables (no hulls)."""
+class NativeHits:
+    """The compiled hits stage over one scene's primitives (`prims`, normalised space)."""
 
-    _lib = None
-    _world = None
-    _keep: tuple = ()
-    _shading: tuple | None = None  # (weakref to the World, its _Shading, the arrays it points to)
-
-    @classmethod
-    def build(cls, geo: Geometry, lib, corners: np.ndarray, polygons: list) -> NativeGeometry:
-        """corners (T, 3, 3): the exact triangles; polygons: the non-convex polygons' vertex
-        arrays (for their boxes), all in normalised space."""
-        self = cls(**{f: getattr(geo, f) for f in geo.__dataclass_fields__})
-        self._lib = lib
+    def __init__(self, prims: Primitives):
+        self.prims = prims
+        self.counters = Counters()
+        self.record: list | None = None  # when a list, every query's rays are appended (bench)
+        self._lib = lib = load()
         f64, i64 = _c64, _i64
-        p = self.polys
-        if polygons:
-            plo = np.array([v.min(axis=0) for v in polygons])
-            phi = np.array([v.max(axis=0) for v in polygons])
+        p = prims.polys
+        if prims.poly_vertices:
+            plo = np.array([v.min(axis=0) for v in prims.poly_vertices])
+            phi = np.array([v.max(axis=0) for v in prims.poly_vertices])
         else:
             plo = phi = np.zeros((0, 3))
+        sc, sr = prims.sph_center, prims.sph_radius
         keep = dict(
-            plane_p=f64(self.plane_point), plane_n=f64(self.plane_normal),
-            tri_v0=f64(self.tri_v0), tri_ng=f64(self.tri_ng),
-            tri_vertices=np.ascontiguousarray(corners.reshape(-1, 3), np.float32),
-            sph_c=f64(self.sph_center), sph_r=f64(self.sph_radius),
-            cone_b=f64(self.cone_base), cone_a=f64(self.cone_axis), cone_h=f64(self.cone_height),
-            cone_r0=f64(self.cone_r0), cone_s=f64(self.cone_slope),
+            plane_p=f64(prims.plane_point), plane_n=f64(prims.plane_normal),
+            tri_v0=f64(prims.tri_corners[:, 0]), tri_ng=f64(prims.tri_ng),
+            tri_vertices=np.ascontiguousarray(prims.tri_corners.reshape(-1, 3), np.float32),
+            sph_c=f64(sc), sph_r=f64(sr),
+            cone_b=f64(prims.cone_base), cone_a=f64(prims.cone_axis),
+            cone_h=f64(prims.cone_height), cone_r0=f64(prims.cone_r0),
+            cone_s=f64(prims.cone_slope),
             poly_n=f64(p.normal), poly_p=f64(p.point), poly_axes=i64(p.axes),
             ua=f64(p.ua), va=f64(p.va), ub=f64(p.ub), vb=f64(p.vb),
             slab_v0=f64(p.slab_v0), slab_h=f64(p.slab_h), slab_n=i64(p.slab_n),
             slab_base=i64(p.slab_base), slab_start=i64(p.slab_start), slab_edge=i64(p.slab_edge),
-            sph_box=boxes(self.sph_center - self.sph_radius[:, None],
-                          self.sph_center + self.sph_radius[:, None]),
-            cone_box=boxes(*cone_boxes(self.cone_base, self.cone_axis, self.cone_height,
-                                       self.cone_r0, self.cone_slope)),
+            sph_box=boxes(sc - sr[:, None], sc + sr[:, None]),
+            cone_box=boxes(*cone_boxes(prims.cone_base, prims.cone_axis, prims.cone_height,
+                                       prims.cone_r0, prims.cone_slope)),
             poly_box=boxes(plo, phi),
         )  # fmt: skip
         tables = _Tables(
-            len(self.plane_point), len(self.tri_v0), self.n_spheres, self.n_cones,
+            len(prims.plane_point), prims.n_triangles, prims.n_spheres, prims.n_cones,
             len(p.edge_count),
             **{name: a.ctypes.data for name, a in keep.items()},
         )  # fmt: skip
-        self._keep = (keep, tables)
+        self._keep = (keep, tables)  # the kernel points into these arrays
         self._world = lib.rf_world_new(ctypes.byref(tables), None)
         if not self._world:
             raise RuntimeError("Embree could not create a device for the native kernel")
         err = lib.rf_world_error(self._world)
         if err:
             raise RuntimeError(f"Embree error {err} while building the native kernel's scene")
-        return self
 
     def __del__(self):
-        if self._world and self._lib is not None:
+        if getattr(self, "_world", None):
             self._lib.rf_world_free(self._world)
             self._world = None
-
-    def commit(self) -> None:
-        """The BVH is built in build()."""
 
     def closest(
         self, o: np.ndarray, d: np.ndarray, origin: np.ndarray, outward: np.ndarray | None = None
     ) -> Hits:
-        """As Geometry.closest."""
+        """Nearest hit along unit rays o + t·d, t > 0 (tracer/hits.py)."""
         n = len(o)
         if self.record is not None:
             self.record.append(("closest", o.astype(np.float32), d.astype(np.float32), None))
@@ -153,9 +146,8 @@ class NativeGeometry(Geometry):
         dist: np.ndarray,
         origin: np.ndarray,
         outward: np.ndarray | None = None,
-        light: np.ndarray | None = None,
     ) -> np.ndarray:
-        """As Geometry.occluded (`light` is not needed here)."""
+        """True where any surface lies on o + t·d for 0 < t < dist (tracer/hits.py)."""
         n = len(o)
         if self.record is not None:
             self.record.append(("occluded", o.astype(np.float32), d.astype(np.float32),
@@ -172,23 +164,22 @@ class NativeGeometry(Geometry):
         self._count(n, tests, start)
         return blocked
 
-    def shade(self, world, s, n: np.ndarray, d: np.ndarray, color: np.ndarray, stats: dict):
-        """shading.local, fused in the kernel (its shadow rays cast from C): the same operations
-        in the same order, but pow is libm's, which numpy's `**` may differ from in the last
-        bit. Not used while rays are being recorded (self.record), which needs the shadow rays
-        as arrays."""
-        if self._shading is None or self._shading[0]() is not world:
-            self._shading = (weakref.ref(world), *_shading_tables(world))
-        table = self._shading[1]
+    def shade(self, table: ShadingTable, s, n: np.ndarray, d: np.ndarray, color: np.ndarray,
+              stats: dict) -> np.ndarray:  # fmt: skip
+        """tracer/shading.py's local_arrays fused in the kernel, its shadow rays cast from C:
+        the same operations in the same order, but pow is libm's, which numpy's `**` may differ
+        from in the last bit. s: the hits' surfaces (p, ng, mat, prim); n: shading normals
+        facing against d; color: surface colours. Adds the shadow rays to stats["shadow"]."""
         k = len(s.p)
         out = np.empty((k, 3))
         tests = ctypes.c_int64(0)
         c64, i64 = _c64, _i64
         start = time.perf_counter()
         shadows = self._lib.rf_local(
-            self._world, ctypes.byref(table), k, c64(s.p).ctypes.data, c64(s.ng).ctypes.data,
-            c64(n).ctypes.data, c64(d).ctypes.data, c64(color).ctypes.data,
-            i64(s.mat).ctypes.data, i64(s.prim).ctypes.data, out.ctypes.data, ctypes.byref(tests),
+            self._world, ctypes.byref(table.struct), k, c64(s.p).ctypes.data,
+            c64(s.ng).ctypes.data, c64(n).ctypes.data, c64(d).ctypes.data,
+            c64(color).ctypes.data, i64(s.mat).ctypes.data, i64(s.prim).ctypes.data,
+            out.ctypes.data, ctypes.byref(tests),
         )  # fmt: skip
         self._count(shadows, tests.value, start)
         stats["shadow"] += shadows
@@ -198,21 +189,19 @@ class NativeGeometry(Geometry):
         c = self.counters
         c.embree_s += time.perf_counter() - start
         c.embree_rays += n
-        c.hull_tests += int(tests)
+        c.prim_tests += int(tests)
 
 
-def _shading_tables(world) -> tuple:
-    """(kernel.c's Shading for this World, the arrays it points to: keep them alive)."""
-    from ..shading import SHADOW_BIAS
-    from ..world import SPAWN_EPS
+class ShadingTable:
+    """kernel.c's Shading for one scene: material columns, ambient, lights, spawn offsets."""
 
-    m = world.materials
-    arrays = [_c64(a) for a in (m.ka, m.kd, m.ks, m.shininess, world.ambient,
-                                world.light_pos.reshape(-1, 3),
-                                world.light_color.reshape(-1, 3))]  # fmt: skip
-    table = _Shading(*(a.ctypes.data for a in arrays), len(arrays[5]), SPAWN_EPS,
-                     1.0 - SHADOW_BIAS)  # fmt: skip
-    return table, arrays
+    def __init__(self, ka, kd, ks, shininess, ambient, light_pos, light_color,
+                 spawn_eps: float, shadow_reach: float):  # fmt: skip
+        self.arrays = [_c64(a) for a in (ka, kd, ks, shininess, ambient,
+                                         np.reshape(light_pos, (-1, 3)),
+                                         np.reshape(light_color, (-1, 3)))]  # fmt: skip
+        self.struct = _Shading(*(a.ctypes.data for a in self.arrays), len(self.arrays[5]),
+                               spawn_eps, shadow_reach)  # fmt: skip
 
 
 def _c64(a: np.ndarray) -> np.ndarray:
