@@ -1,90 +1,37 @@
-"""The compiled hits stage (kernel.c): built with the machine's C compiler on first use, cached.
+"""The compiled hits stage: kernel.c, built at install into ``_kernel.so`` beside this file.
 
-kernel.c links the libembree4 that the embreex wheel ships (the same library embreex uses; the
-wheel has no headers, so kernel.c declares the part of Embree's C API it calls). It is compiled
-once per source, library and flags into a cache directory (``$RAYFARM_NATIVE_CACHE``, else
-``~/.cache/rayfarm/native``) by a write-then-rename, so processes racing to build it are safe.
-
-``RAYFARM_KERNEL`` chooses the hits stage: ``auto`` (default: native where it builds, else the
-numpy hull walk of tracer/intersect.py), ``native`` (an error where it cannot build) or ``numpy``.
-Nothing here prints; why the native stage is unavailable is in ``unavailable_reason()``.
+`pip install .` or `pip install -e .` compiles it (setup.py: the flags, the compiler, the error
+that names the fix where there is none). The shared object is linked without libembree4: load()
+first loads the libembree4 that the embreex wheel ships (the library embreex itself uses; the
+wheel has no headers, so kernel.c declares the part of Embree 4's C API it calls) with
+RTLD_GLOBAL, which resolves the kernel's rtc* symbols, then the kernel. There is no other hits
+stage: a missing or unloadable kernel is a RuntimeError naming the fix.
 """
 
 from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 import threading
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("kernel.c")
-# -ffp-contract=off: no fused multiply-adds, so the float64 tests round exactly as numpy's
-CFLAGS = ("-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno")
+LIBRARY = Path(__file__).with_name("_kernel.so")
+REBUILD = "reinstall rayfarm with a C compiler present (pip install -e . in a source tree, or make)"
 
 _lock = threading.Lock()
 _lib: ctypes.CDLL | None = None
-_reason: str | None = None
-_tried = False
 
 
-def embree_library() -> Path | None:
-    """The libembree4 shared library inside the embreex wheel (None if there is none)."""
+def embree_library() -> Path:
+    """The libembree4 shared library inside the embreex wheel."""
     import embreex
 
     libs = Path(embreex.__file__).resolve().parent.parent / "embreex.libs"
     found = sorted(libs.glob("libembree4*.so*")) if libs.is_dir() else []
-    return found[0] if found else None
-
-
-def cache_dir() -> Path:
-    env = os.environ.get("RAYFARM_NATIVE_CACHE")
-    if env:
-        return Path(env)
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rayfarm" / "native"
-
-
-def mode() -> str:
-    value = os.environ.get("RAYFARM_KERNEL", "auto").strip().lower() or "auto"
-    if value not in ("auto", "native", "numpy"):
-        raise ValueError(f"RAYFARM_KERNEL must be auto, native or numpy, not {value!r}")
-    return value
-
-
-def build(compiler: str | None = None) -> Path:
-    """Compile kernel.c against embreex's libembree4 (if not cached); the shared object's path.
-    The cache key is the source, the library and the flags, so a prebuilt cache (a container
-    image's) serves a machine without a compiler. Raises RuntimeError naming what is missing or
-    what the compiler said."""
-    lib = embree_library()
-    if lib is None:
-        raise RuntimeError("embreex ships no libembree4 shared library here")
-    source = SOURCE.read_bytes()
-    key = hashlib.sha256(b"\0".join([source, str(lib).encode(), " ".join(CFLAGS).encode()]))
-    out = cache_dir() / f"rayfarm-kernel-{key.hexdigest()[:16]}.so"
-    if out.exists():
-        return out
-    cc = compiler or os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc:
-        raise RuntimeError("no C compiler (cc or gcc) on PATH")
-    if shutil.which(cc) is None:
-        raise RuntimeError(f"the C compiler {cc!r} was not found")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=out.parent)
-    os.close(fd)
-    cmd = [cc, *CFLAGS, str(SOURCE), "-o", tmp, str(lib), f"-Wl,-rpath,{lib.parent}", "-lm"]
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-        if res.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed: {res.stderr.strip()[-2000:]}")
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return out
+    if not found:
+        raise RuntimeError(f"the embreex wheel ships no libembree4 shared library (in {libs})")
+    return found[0]
 
 
 def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
@@ -109,34 +56,42 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
-def load() -> ctypes.CDLL | None:
-    """The kernel library, built if needed; None where RAYFARM_KERNEL=numpy or it cannot be
-    built under auto (RuntimeError under native)."""
-    global _lib, _reason, _tried
-    m = mode()
-    if m == "numpy":
-        return None
-    with _lock:  # the API builds Worlds in its threads: one build, and no one sees it half done
-        if not _tried:
-            try:
-                _lib = _declare(ctypes.CDLL(str(build())))
-            except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-                _lib, _reason = None, str(exc)
-            _tried = True
-    if _lib is None and m == "native":
-        raise RuntimeError(
-            f"RAYFARM_KERNEL=native, but the native kernel is unavailable: {_reason}"
-        )
-    return _lib
+def _check_fresh(lib: ctypes.CDLL) -> None:
+    """Where kernel.c sits beside the library (a source tree, or the copy a wheel ships), the
+    library must have been built from it."""
+    if not SOURCE.exists():
+        return
+    try:
+        built = (ctypes.c_char * 65).in_dll(lib, "rf_kernel_sha256").value.decode()
+    except ValueError:  # a library from before the build recorded its source
+        built = "unknown"
+    if built != hashlib.sha256(SOURCE.read_bytes()).hexdigest():
+        raise RuntimeError(f"{LIBRARY} was built from another {SOURCE.name}: {REBUILD}")
+
+
+def _open() -> ctypes.CDLL:
+    if not LIBRARY.exists():
+        raise RuntimeError(f"the native kernel {LIBRARY} is not built: {REBUILD}")
+    try:
+        ctypes.CDLL(str(embree_library()), mode=ctypes.RTLD_GLOBAL)  # the kernel's rtc* symbols
+        lib = ctypes.CDLL(str(LIBRARY))
+    except OSError as exc:
+        raise RuntimeError(f"the native kernel {LIBRARY} does not load ({exc}): {REBUILD}") from exc
+    _check_fresh(lib)
+    return _declare(lib)
+
+
+def load() -> ctypes.CDLL:
+    """The kernel library with its functions declared; RuntimeError (naming the fix) where it
+    is missing, stale or does not load. Thread-safe: the API builds Worlds in its threads."""
+    global _lib
+    with _lock:
+        if _lib is None:
+            _lib = _open()
+        return _lib
 
 
 def describe() -> str:
-    """Which hits stage Worlds get here: "native", or "numpy" with the reason (for logs)."""
-    if load() is not None:
-        return "native"
-    return "numpy" if mode() == "numpy" else f"numpy (native kernel unavailable: {_reason})"
-
-
-def unavailable_reason() -> str | None:
-    """Why load() returned None (None when it did not, or was not asked)."""
-    return _reason
+    """One line for logs: the kernel's file and the Embree it runs on."""
+    v = load().rf_embree_version()
+    return f"native kernel {LIBRARY.name}, Embree {v // 10000}.{v // 100 % 100}.{v % 100}"
