@@ -7,14 +7,12 @@ OUT ?= out
 
 .PHONY: run test lint browser bench clean
 
-$(STAMP): pyproject.toml
+# pip install -e also compiles the hits stage (setup.py: tracer/native/kernel.c -> _kernel.so, in
+# place; it fails naming the fix where there is no C compiler), so a kernel.c edit reinstalls.
+$(STAMP): pyproject.toml setup.py tracer/native/kernel.c
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	@# the native hits stage (tracer/native/kernel.c), compiled once into ~/.cache/rayfarm; without
-	@# a C compiler the tracer uses its numpy hull walk instead (same images, ~3-6x slower)
-	$(BIN)/python -c "from tracer import native; native.build()" || \
-		echo "note: native kernel not built; the tracer will use its numpy hits stage"
 	touch $(STAMP)
 
 # The farm on this machine (embedded Redis, API + dashboard, one worker per core); submits the
