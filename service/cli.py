@@ -308,12 +308,23 @@ COMMANDS = {"up": cmd_up, "serve": cmd_serve, "worker": cmd_worker, "submit": cm
             "bench": cmd_bench}  # fmt: skip
 
 
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml's, through its metadata)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("rayfarm")
+    except PackageNotFoundError:  # a source tree on sys.path that was never pip-installed
+        return "unknown (not installed: pip install -e .)"
+
+
 def main(argv: list[str] | None = None) -> int:
     """The `rayfarm` console script: render (tracer.cli) and the farm's commands."""
     from tracer.cli import add_convert_command, add_render_command, cmd_convert, cmd_render
 
     parser = argparse.ArgumentParser(prog="rayfarm", description="A render farm for a Whitted "
                                      "ray tracer.")  # fmt: skip
+    parser.add_argument("--version", action="version", version=f"rayfarm {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     add_render_command(sub)
     add_convert_command(sub)
