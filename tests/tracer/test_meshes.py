@@ -25,8 +25,6 @@ from tracer.world import World
 
 pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
 
-BUNNY = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "meshes" / "stanford-bunny.obj"
-
 
 def scene_doc(objects, materials, eye, look_at, width=64, height=48, fov=40.0, light=None):
     """A scene-v1 document: black background, white ambient, one point light (default: the eye)."""
@@ -268,19 +266,28 @@ def test_obj_ply_stl_gltf_glb_render_the_same_image(small_mesh, tmp_path, smooth
 
 
 # -- a million triangles ---------------------------------------------------------------------------
-@pytest.mark.skipif(not BUNNY.is_file(), reason=f"no {BUNNY}")
-def test_million_triangle_bunny_loads_and_renders(tmp_path, record_property):
-    """The Stanford bunny (69,451 triangles) subdivided twice: 1,111,216 triangles, written as
-    binary PLY and rendered at 64x48 through a `mesh` object. Midpoint subdivision keeps the
-    surface where it was, so the bunny must cover the same pixels as the original mesh does
+def bumpy_sphere() -> trimesh.Trimesh:
+    """A closed, non-convex mesh of 81,920 triangles (the size of a scanned model such as the
+    Stanford bunny's 69,451): an icosphere of radius 0.08 whose vertices move along their radius
+    by up to 15 % (a product of sines), so that its silhouette has dents and bumps."""
+    mesh = trimesh.creation.icosphere(subdivisions=6, radius=1.0)
+    v = mesh.vertices
+    bump = 1.0 + 0.15 * np.sin(7 * v[:, 0]) * np.sin(5 * v[:, 1]) * np.sin(6 * v[:, 2] + 1)
+    return trimesh.Trimesh(0.08 * v * bump[:, None], mesh.faces, process=False)
+
+
+def test_million_triangle_mesh_loads_and_renders(tmp_path, record_property):
+    """A mesh of 81,920 triangles (bumpy_sphere) subdivided twice: 1,310,720 triangles, written
+    as binary PLY and rendered at 64x48 through a `mesh` object. Midpoint subdivision keeps the
+    surface where it was, so the big mesh must cover the same pixels as the original mesh does
     (up to pixels on silhouette edges). Timings and peak RSS go to the test's properties and
     stdout (pytest -s)."""
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     t0 = time.perf_counter()
-    base = trimesh.load(BUNNY, force="mesh", process=False)
+    base = bumpy_sphere()
     big = base.subdivide().subdivide()
     assert len(big.faces) == 16 * len(base.faces) > 1_000_000
-    big.export(tmp_path / "bunny.ply")  # binary PLY
+    big.export(tmp_path / "big.ply")  # binary PLY
     t_write = time.perf_counter() - t0
     lo, hi = big.bounds
     centre = (lo + hi) / 2.0
@@ -292,7 +299,7 @@ def test_million_triangle_bunny_loads_and_renders(tmp_path, record_property):
         return scene_doc([obj], mats, eye=eye, look_at=centre, light=eye + [0.3, 0.3, 0.0])
 
     t0 = time.perf_counter()
-    scene = load_scene(doc("bunny.ply"), base_dir=tmp_path)
+    scene = load_scene(doc("big.ply"), base_dir=tmp_path)
     t_load = time.perf_counter() - t0
     t0 = time.perf_counter()
     world = World(scene)  # reads the PLY, smooths, builds the Embree BVH
@@ -308,8 +315,8 @@ def test_million_triangle_bunny_loads_and_renders(tmp_path, record_property):
     hit = img.max(axis=2) > 0.0  # black background; ambient makes every hit non-zero
     assert 0.1 < hit.mean() < 0.7
     (tmp_path / "orig").mkdir()
-    base.export(tmp_path / "orig" / "bunny.ply")
-    orig = render_image(World(load_scene(doc("bunny.ply"), base_dir=tmp_path / "orig")), 16)
+    base.export(tmp_path / "orig" / "base.ply")
+    orig = render_image(World(load_scene(doc("base.ply"), base_dir=tmp_path / "orig")), 16)
     orig_hit = orig.max(axis=2) > 0.0
     assert (hit != orig_hit).sum() <= 0.01 * hit.size, (hit != orig_hit).sum()
 
@@ -325,4 +332,4 @@ def test_million_triangle_bunny_loads_and_renders(tmp_path, record_property):
     }
     for key, value in note.items():
         record_property(key, value)
-    print(f"\nmillion-triangle bunny: {note}")
+    print(f"\nmillion-triangle mesh: {note}")

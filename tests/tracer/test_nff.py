@@ -21,8 +21,8 @@ from tracer.render import render_image
 from tracer.scene import SceneError, load_scene
 from tracer.world import World
 
-SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
-needs_spd = pytest.mark.skipif(not SPD.is_dir(), reason=f"no SPD scenes at {SPD}")
+# SPD's small sizes, one file per generator, vendored (public domain: tests/data/README.md)
+SPD = Path(__file__).resolve().parents[1] / "data" / "spd"
 
 VIEW = """v
 from 0 -5 1
@@ -304,7 +304,8 @@ def test_json_and_yaml_still_load():
 
 
 # -- the SPD files -------------------------------------------------------------------------------
-# the README's table: spheres, cones/cylinders, polygons, patches (pp triangles), lights
+# SPD's README table at its default sizes: spheres, cones/cylinders, polygons, patches (pp
+# triangles), lights
 README_COUNTS = {
     "balls_s4": (7381, 0, 1, 0, 3),
     "gears_s4": (0, 0, 9345, 0, 5),
@@ -316,28 +317,68 @@ README_COUNTS = {
 }
 
 
+def spd_counts(generator: str, s: int) -> tuple[int, int, int, int, int]:
+    """What SPD's generator writes at size flag s, from its construction: the sphereflake has 9
+    children per sphere, s levels deep; tetra splits each tetrahedron into 4, s times (4^s
+    triangles); mount subdivides 2 triangles 4-fold s times; the tree has 2^(s+1) - 1 branches,
+    each a cone with a sphere at its joint; rings stacks sum(1..s of i^2) rings of 30 spheres and
+    30 cylinders; gears is s^3 gears of 146 polygons (two 144-gon faces, 144 side quads) on one
+    floor; teapot is 32 Bezier patches of s x s quads, 2 triangles each, less the s degenerate
+    triangles of the 8 patches with a collapsed edge (lid tip, bottom centre), on an s x s
+    checker floor."""
+    rings = s * (s + 1) * (2 * s + 1) // 6
+    return {
+        "balls": ((9 ** (s + 1) - 1) // 8, 0, 1, 0, 3),
+        "gears": (0, 0, 146 * s**3 + 1, 0, 5),
+        "mount": (4, 0, 2 * 4**s, 0, 1),
+        "rings": (30 * rings, 30 * rings, 1, 0, 3),
+        "teapot": (0, 0, s * s, 64 * s * s - 8 * s, 2),
+        "tetra": (0, 0, 4**s, 0, 1),
+        "tree": (2 ** (s + 1) - 1, 2 ** (s + 1) - 1, 1, 0, 7),
+    }[generator]
+
+
+def split_name(name: str) -> tuple[str, int]:
+    generator, size = name.rsplit("_s", 1)
+    return generator, int(size)
+
+
 def counts(doc: dict) -> tuple[int, int, int, int, int]:
     kinds = Counter(o["type"] for o in doc["objects"])
     patches = sum(len(o["faces"]) for o in doc["objects"] if o["type"] == "triangles")
     return (kinds["sphere"], kinds["cone"], kinds["polygon"], patches, len(doc["lights"]))
 
 
-@needs_spd
 @pytest.mark.parametrize("name", sorted(README_COUNTS))
-def test_spd_counts_match_the_readme(name):
+def test_spd_construction_gives_the_readme_counts(name):
+    """The counts below are SPD's own published ones at its default sizes (the files are too big
+    to keep here, 0.3-1.5 MB each): the construction rules reproduce every one of them."""
+    assert spd_counts(*split_name(name)) == README_COUNTS[name]
+
+
+SMALL_SPD = ["balls_s2", "gears_s2", "mount_s3", "rings_s2", "teapot_s2", "tetra_s3", "tree_s4"]
+
+
+@pytest.mark.parametrize("name", SMALL_SPD)
+def test_spd_counts_follow_the_construction(name):
     doc = parse_nff((SPD / f"{name}.nff").read_text())
-    assert counts(doc) == README_COUNTS[name]
-    if name == "gears_s4":
+    generator, s = split_name(name)
+    assert counts(doc) == spd_counts(generator, s)
+    if generator == "gears":  # two concave 144-gon faces per gear
         sizes = Counter(len(o["vertices"]) for o in doc["objects"])
-        assert sizes[144] == 128
-    if name == "teapot_s12":
+        assert sizes[144] == 2 * s**3
+    if generator == "teapot":
         assert sum(o["type"] == "triangles" for o in doc["objects"]) <= 3  # one per material run
 
 
-@needs_spd
-@pytest.mark.parametrize(
-    "path", sorted(SPD.glob("*.nff")) if SPD.is_dir() else [], ids=lambda p: p.stem
-)
+def test_every_generator_has_a_file():
+    """SPD's ten generators, each at a small size: the seven classic scenes and jacks, lattice
+    and shells."""
+    stems = sorted(p.stem for p in SPD.glob("*.nff"))
+    assert stems == sorted([*SMALL_SPD, "jacks_s1", "lattice_s3", "shells_s1"])
+
+
+@pytest.mark.parametrize("path", sorted(SPD.glob("*.nff")), ids=lambda p: p.stem)
 def test_every_spd_file_parses_and_round_trips(path):
     doc = parse_nff(path.read_text(), path.name)
     assert doc["image"]["width"] > 0 and doc["objects"]
@@ -346,7 +387,6 @@ def test_every_spd_file_parses_and_round_trips(path):
     assert json.loads(json.dumps(doc)) == doc  # a plain JSON document
 
 
-@needs_spd
 @pytest.mark.parametrize("name", ["balls_s2", "tetra_s3"])
 def test_small_spd_scene_loads_and_renders(name):
     scene = load_scene(SPD / f"{name}.nff")
@@ -421,7 +461,6 @@ def test_scene_to_nff_writes_pp_and_mirror_without_highlight():
 
 
 # -- convert (files and the CLI) -----------------------------------------------------------------
-@needs_spd
 @pytest.mark.parametrize("name", ["teapot_s2", "rings_s2"])
 def test_convert_cli_round_trip(tmp_path, name):
     src = SPD / f"{name}.nff"
