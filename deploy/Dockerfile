@@ -12,15 +12,14 @@
 FROM python:3.11.13-slim-bookworm AS build
 ENV PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1
-# A C compiler for the native hits stage (tracer/native/kernel.c), built below; not in the
-# runtime image (Debian's own gcc and libc6-dev of the pinned base: versions follow it)
+# A C compiler for the hits stage (tracer/native/kernel.c), which `pip install .` compiles below;
+# not in the runtime image (Debian's own gcc and libc6-dev of the pinned base: versions follow it)
 # hadolint ignore=DL3008
 RUN apt-get update \
     && apt-get install -y --no-install-recommends gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 RUN python -m venv /opt/venv
-ENV PATH=/opt/venv/bin:$PATH \
-    RAYFARM_NATIVE_CACHE=/opt/venv/rayfarm-native
+ENV PATH=/opt/venv/bin:$PATH
 WORKDIR /src
 # The dependencies alone, read from pyproject.toml: this layer is rebuilt when they change, not
 # on every edit of the code (every dependency has a manylinux x86_64 wheel: no compiler needed).
@@ -29,14 +28,16 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml
     && pip install --no-cache-dir -r requirements.txt
 # Then the code, the part that changes most.
 COPY README.md ./
+COPY setup.py ./
 COPY tracer/ tracer/
 COPY worker/ worker/
 COPY service/ service/
-# The native kernel, compiled against the venv's embreex into the venv (which the runtime stage
-# copies whole, at the same path): workers there need no compiler.
+# setup.py compiles the kernel into the installed package, in the venv (which the runtime stage
+# copies whole, at the same path): workers there need no compiler. The check imports the venv's
+# package (python -P: not the source in the working directory) and loads the kernel on Embree.
 RUN pip install --no-cache-dir --no-deps . \
-    && rayfarm --help > /dev/null \
-    && python -c "from tracer import native; print(native.build())"
+    && rayfarm --version \
+    && python -P -c "from tracer import native; print(native.describe())"
 
 # -- runtime: the venv and the health check, as an unprivileged user ----------------------------
 FROM python:3.11.13-slim-bookworm AS runtime
@@ -50,7 +51,6 @@ RUN groupadd --system --gid 10001 rayfarm \
 COPY --from=build /opt/venv /opt/venv
 COPY deploy/healthcheck.py /opt/rayfarm/healthcheck.py
 ENV PATH=/opt/venv/bin:$PATH \
-    RAYFARM_NATIVE_CACHE=/opt/venv/rayfarm-native \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     RAYFARM_DATA=/var/lib/rayfarm
