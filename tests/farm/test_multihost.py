@@ -1,8 +1,11 @@
 """A real multi-host farm on one machine: Redis, the API and two workers each in a network
 namespace of their own, joined by veth pairs to a bridge in a sixth, so that every byte between
 them crosses a network interface. The test cuts one worker's link in the middle of a tile, sees
-the tile go to the other worker once the lease runs out, brings the link back, sees the late
-result discarded, and checks the image against the local render, bit for bit.
+the tile go to the other worker once the lease runs out, brings the link back, and checks the
+protocol's outcome: every tile committed exactly once (the late result of the cut worker never
+counts, whichever way it ends: refused by the commit, or its reply timed out), the image the
+local render's, bit for bit, and the cut worker a full member again, rendering a whole second
+job on its own.
 
 Topology, all of it inside namespaces this test creates (none has a default route, so nothing
 can leave 10.213.77.0/24; the root namespace gets no address and no interface):
@@ -39,7 +42,14 @@ from pathlib import Path
 import httpx
 import pytest
 import redis
-from farm_harness import assert_exactly_once, assert_identical, pending_tiles, tile_events, wait_for
+from farm_harness import (
+    assert_exactly_once,
+    assert_identical,
+    pending,
+    pending_tiles,
+    tile_events,
+    wait_for,
+)
 
 from scenes import feature_scene
 from tracer import native
@@ -69,7 +79,14 @@ SCENE["image"]["spp"] = 256 if native.load() is not None else 48
 AFTER = feature_scene(96, 72)  # the job after the link is back: 30 tiles
 AFTER["image"]["spp"] = 16
 AFTER_TILE = 16
-DISCARDED = re.compile(r"job (\w+) tile (\d+): result (lost|duplicate|stale), discarded")
+# what w1's log says of the held tile's late result, for the summary line only: which of these
+# happens is a race between w1's commit, its heartbeat and its socket timeout, and the test's
+# assertions hold for each
+LATE_FATES = {
+    "refused": r"job {job} tile {tile}: result \w+, discarded",
+    "lease lost": r"job {job} tile {tile}: lease lost",
+    "timed out": r"Redis unreachable; retrying",
+}
 CLONE_NEWNET = 0x40000000
 _PR_SET_PDEATHSIG = 1
 
@@ -351,16 +368,26 @@ def test_multihost_link_cut_mid_tile(net, tmp_path):
         tile = pending_tiles(queue, job).get("mh-w1")
         return (tile,) if tile is not None and tile not in queue.committed_tiles(job) else None
 
+    def idle_ms(tile: int) -> int | None:
+        """How long ago w1 last took or renewed the tile's lease (XPENDING's idle time); None if
+        w1 does not hold that tile (a worker holds one tile at a time)."""
+        w1 = "mh-w1"
+        if pending_tiles(queue, job).get(w1) != tile:
+            return None
+        (idle,) = [p["time_since_delivered"] for p in pending(queue, job) if p["consumer"] == w1]
+        return int(idle)
+
     held = None
     for _attempt in range(5):
         (tile,) = net.ctl(wait_for, w1_holding, 30, "w1 to hold a tile", diag, 0.005)
         net.link("w1", "down")
-        t_cut = time.monotonic()
         time.sleep(0.2)  # anything w1 sent before the cut has arrived by now
         # if w1's commit got through just before the cut, the tile is not a held one: retry
         if tile not in net.ctl(queue.committed_tiles, job):
-            held = tile
-            break
+            t_idle, idle = time.monotonic(), net.ctl(idle_ms, tile)
+            if idle is not None:
+                held = tile
+                break
         net.link("w1", "up")
     assert held is not None, f"never caught w1 mid-tile in 5 tries\n{net.ctl(diag)}"
     committed_at_cut = net.ctl(queue.committed_tiles, job)
@@ -374,28 +401,25 @@ def test_multihost_link_cut_mid_tile(net, tmp_path):
         return events_by_tile().get(held) == "mh-w2"
 
     net.ctl(wait_for, taken_over, 45, f"w2 to commit tile {held} that w1 held", diag)
-    outage_s = time.monotonic() - t_cut
-    # the lease was last renewed at most one heartbeat before the cut
-    earliest = LEASE_MS / 1000 - HEARTBEAT_S - 0.05
-    assert outage_s >= earliest, f"tile {held} moved {outage_s:.2f} s after the cut: too soon"
+    moved_s = time.monotonic() - t_idle
+    # w1 cannot renew any more, so the lease runs out LEASE_MS after its last renewal, which was
+    # `idle` ms before t_idle; a reclaim needs an idle time of LEASE_MS (1 ms: XPENDING's unit)
+    earliest = (LEASE_MS - idle - 1) / 1000
+    assert moved_s >= earliest, (
+        f"tile {held} moved {moved_s:.3f} s after its lease was {idle} ms idle: before the lease "
+        f"of {LEASE_MS} ms ran out"
+    )
     during = net.ctl(events_by_tile)
     by_w1_during = {t for t, w in during.items() if w == "mh-w1" and t not in committed_at_cut}
     assert not by_w1_during, f"w1 committed {by_w1_during} with its cable pulled\n{net.ctl(diag)}"
 
-    # -- plug it back: its late result for the held tile is discarded --------------------------
+    # -- plug it back: w1 rejoins; its late result for the held tile must not count ------------
     net.link("w1", "up")
     t_back = time.monotonic()
-
-    def discarded():
-        net.check_running()
-        return [m for m in DISCARDED.finditer(net.log("w1")) if m[1] == job and int(m[2]) == held]
-
-    found = net.ctl(wait_for, discarded, 40, f"w1 to log tile {held}'s result discarded", diag,
-                    0.1)  # fmt: skip
+    net.ctl(wait_for, lambda: "mh-w1" in alive(), 30, "w1's heartbeat to come back", diag)
     back_s = time.monotonic() - t_back
-    net.ctl(wait_for, lambda: "mh-w1" in alive(), 10, "w1's heartbeat to come back", diag)
 
-    # -- the job completes; the image is the local render's, bit for bit ----------------------
+    # -- the job completes once; the image is the local render's, bit for bit -----------------
     rec = net.ctl(finished, job)
     assert rec["tiles_done"] == total
     net.ctl(assert_exactly_once, queue, [job], diag=diag)
@@ -404,13 +428,23 @@ def test_multihost_link_cut_mid_tile(net, tmp_path):
     assert "mh-w1" in workers_of.values(), "w1 committed no tile at all"
     exr_bytes = image(job, SCENE, TILE)
 
-    # -- with its link back, w1 is a full member again: a second job goes to both workers ------
-    job2, total2 = net.ctl(submit, AFTER, AFTER_TILE)
-    net.ctl(finished, job2)
+    # -- with its link back, w1 is a full member again: with w2 paused (SIGSTOP; it holds no
+    # tile, job 1 is done), w1 renders the whole of a second job. w1 handles one tile at a time,
+    # so by its first commit of job 2 it is done with the held tile, whatever became of its late
+    # result: the exactly-once check over both jobs then covers that result too.
+    w2 = net.procs["w2"]
+    os.kill(w2.pid, signal.SIGSTOP)
+    try:
+        job2, total2 = net.ctl(submit, AFTER, AFTER_TILE)
+        net.ctl(finished, job2)
+    finally:
+        os.kill(w2.pid, signal.SIGCONT)
     net.ctl(assert_exactly_once, queue, [job, job2], diag=diag)
     workers_of2 = {int(f["tile"]): f["worker"] for _, f in net.ctl(tile_events, queue, job2)}
-    assert set(workers_of2.values()) == {"mh-w1", "mh-w2"}, workers_of2
+    assert set(workers_of2.values()) == {"mh-w1"}, workers_of2
+    assert net.ctl(events_by_tile) == workers_of, "job 1's tiles changed after it was done"
     exr_bytes += image(job2, AFTER, AFTER_TILE)
+    net.ctl(wait_for, lambda: "mh-w2" in alive(), 30, "w2's heartbeat after SIGCONT", diag)
 
     # every byte crossed an interface: each host's eth0 carried its share of the tiles
     tile_bytes = TILE * TILE * 3 * 4
@@ -424,10 +458,12 @@ def test_multihost_link_cut_mid_tile(net, tmp_path):
     assert seen["ctl"]["rx"] >= exr_bytes, seen
 
     net.ctl(http.close)
+    log_w1 = net.log("w1")
+    fates = [k for k, rx in LATE_FATES.items() if re.search(rx.format(job=job, tile=held), log_w1)]
     print(
-        f"multihost: job 1 {total} tiles (w1 {n_w1}, w2 {n_w2}); tile {held} cut from w1 and "
-        f"committed by w2 {outage_s:.2f} s later; w1's late result {found[0][3]}, discarded "
-        f"{back_s:.1f} s after the link came back; job 2 {total2} tiles (w1 "
-        f"{sum(1 for w in workers_of2.values() if w == 'mh-w1')}); "
-        f"{time.monotonic() - t_start:.1f} s from the first namespace; bytes {seen}"
+        f"multihost: job 1 {total} tiles (w1 {n_w1}, w2 {n_w2}); tile {held} cut from w1 "
+        f"({idle} ms into its lease) and committed by w2 {moved_s:.2f} s later; w1 back "
+        f"{back_s:.1f} s after the link, its late result: {', '.join(fates) or 'no log line'}; "
+        f"job 2 {total2} tiles, all by w1; {time.monotonic() - t_start:.1f} s from the first "
+        f"namespace; bytes {seen}"
     )
