@@ -17,7 +17,7 @@ from pathlib import Path
 import redis
 
 from tracer.imageio import write_image
-from worker.queue import Queue
+from worker.queue import LIVE, Queue, Status
 
 from .imaging import image_path, job_dir, stitch
 
@@ -79,7 +79,7 @@ class Assembler:
         rec = self.queue.job(job)
         if rec is None:
             return "gone"
-        if rec["status"] not in ("queued", "rendering"):
+        if rec["status"] not in LIVE:
             return rec["status"]
         total = rec["tiles_total"]
         if self.queue.committed_tiles(job) != set(range(total)):
@@ -101,7 +101,7 @@ class Assembler:
             write_image(image_path(self.data_dir, job, "exr"), img, meta)
             png.result()
         status = self.queue.mark_done(job)
-        if status != "done":  # cancelled or failed meanwhile (or deleted): no images
+        if status != Status.DONE:  # cancelled or failed meanwhile (or deleted): no images
             shutil.rmtree(folder, ignore_errors=True)
             return status
         self.assembled += 1

@@ -1,7 +1,7 @@
 """Images from tiles: stitching committed tile pixels, the job's files on disk, preview PNGs.
 
-Tile pixels in Redis are raw little-endian float32, row-major (h, w, 3), numbered as
-`worker.queue.tile_rects` numbers them.
+Tile pixels in Redis are decoded by `worker.queue.decode_pixels`, the tiles numbered as
+`tracer.tiles.tile_grid` numbers them.
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from tracer.imageio import write_image
-from worker.queue import tile_rects
+from tracer.tiles import tile_grid
+from worker.queue import decode_pixels
 
 FORMATS = {"png": "image/png", "exr": "image/x-exr"}
 _SAFE_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -48,15 +49,15 @@ def stitch(
     """Paste every tile in `pixels` into a (height, width, 3) float32 image (default black).
     Raises ValueError for an unknown tile index or a buffer of the wrong size."""
     img = np.zeros((height, width, 3), np.float32) if canvas is None else canvas
-    rects = tile_rects(width, height, tile_size)
+    rects = tile_grid(width, height, tile_size)
     for index, data in pixels.items():
         if not 0 <= index < len(rects):
             raise ValueError(f"tile {index} is outside the {len(rects)}-tile grid")
-        x0, y0, x1, y1 = rects[index]
-        shape = (y1 - y0, x1 - x0, 3)
-        if len(data) != 4 * shape[0] * shape[1] * 3:
-            raise ValueError(f"tile {index} has {len(data)} bytes, expected {4 * np.prod(shape)}")
-        img[y0:y1, x0:x1] = np.frombuffer(data, dtype="<f4").reshape(shape)
+        r = rects[index]
+        try:
+            img[r.y0 : r.y1, r.x0 : r.x1] = decode_pixels(data, r)
+        except ValueError as exc:
+            raise ValueError(f"tile {index}: {exc}") from None
     return img
 
 

@@ -14,14 +14,13 @@ import threading
 import time
 from dataclasses import dataclass
 
-import numpy as np
 import redis
 
 from tracer import native
 from tracer.render import render_tile
 from tracer.whitted import RAY_KINDS, new_stats
 
-from .queue import Queue, Tile
+from .queue import ALIVE_BEATS, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile, encode_pixels
 from .scene_cache import SceneCache
 
 log = logging.getLogger("rayfarm.worker")
@@ -29,9 +28,9 @@ log = logging.getLogger("rayfarm.worker")
 
 @dataclass
 class WorkerConfig:
-    lease_ms: int = 30_000  # a tile idle this long is taken by another worker
-    heartbeat_s: float = 2.0  # heartbeat and lease-renewal period
-    max_deliveries: int = 5  # a tile delivered more often goes to the dead-letter stream
+    lease_ms: int = LEASE_MS  # a tile idle this long is taken by another worker
+    heartbeat_s: float = HEARTBEAT_S  # heartbeat and lease-renewal period
+    max_deliveries: int = MAX_DELIVERIES  # a tile delivered more often is dead-lettered
     poll_s: float = 0.25  # longest idle wait between looks for work (a farm event ends it)
     name: str | None = None  # consumer name; default host-pid
 
@@ -124,6 +123,8 @@ class Worker:
             world = self.scenes.get(tile.scene)
             stats = new_stats()
             pixels = render_tile(world, tile.rect, stats)
+            seconds = time.perf_counter() - start
+            data = encode_pixels(pixels, tile.rect)
         except redis.RedisError:
             raise
         except Exception as exc:  # a scene that cannot render fails its job, not the worker
@@ -132,9 +133,7 @@ class Worker:
             with self._lock:
                 self.current = None
             return "failed"
-        seconds = time.perf_counter() - start
         rays = int(sum(stats[k] for k in RAY_KINDS))
-        data = np.ascontiguousarray(pixels, dtype="<f4").tobytes()
         with self._lock:  # no renewal may run between the commit and forgetting the tile
             outcome = self.q.commit(tile, self.id, data, rays, seconds)
             self.current = None
@@ -165,7 +164,7 @@ class Worker:
                 "busy_s": repr(self.busy_s),
                 "rays_per_s": repr(self.rays / self.busy_s if self.busy_s else 0.0),
             },
-            ttl_s=3 * self.cfg.heartbeat_s,
+            ttl_s=ALIVE_BEATS * self.cfg.heartbeat_s,
         )
 
     def _beat_loop(self) -> None:

@@ -7,30 +7,33 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:active              ZSET    job id → priority; jobs whose tiles workers take (higher first,
                                    then older first)
     rf:job:{id}            HASH    the job record, fields JOB_FIELDS (strings in Redis)
-    rf:job:{id}:tiles      STREAM  the job's outstanding tiles, consumer group "workers";
+    rf:job:{id}:tiles      STREAM  the job's outstanding tiles, consumer group GROUP;
                                    entry = TILE_FIELDS (plain strings). Entries are deleted when
                                    committed, never trimmed (trimming would drop pending ones).
     rf:job:{id}:done       SET     committed tile indices: first writer wins
     rf:job:{id}:pixels     HASH    tile index → raw little-endian float32 RGB, row-major (h, w, 3)
-    rf:job:{id}:events     STREAM  the job's events for SSE (type=tile|status), capped ~10,000
+                                   (encode_pixels, decode_pixels); tiles as tracer.tiles.tile_grid
+    rf:job:{id}:events     STREAM  the job's events for SSE (tile|status), capped ~EVENTS_MAXLEN
     rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
                                    written once per content hash (SET NX), shared by jobs
     rf:assemble            SET     jobs whose tiles are all committed, for the assembler
-    rf:assemble:wake       LIST    job ids pushed (capped at 100) when a job joins rf:assemble:
+    rf:assemble:wake       LIST    job ids pushed (WAKE_MAXLEN kept) when a job joins rf:assemble:
                                    the assembler blocks on it (BLPOP) instead of polling
     rf:dead                STREAM  dead letters: job, tile, deliveries, consumer, error
-    rf:events              STREAM  farm-wide events (job status changes), capped ~10,000
+    rf:events              STREAM  farm-wide events (job status changes), capped ~EVENTS_MAXLEN
     rf:workers             ZSET    worker id → last heartbeat (epoch ms)
     rf:worker:{id}         HASH    host, pid, started_at, current, tiles_done, rays, busy_s
-    rf:worker:{id}:alive   STRING  "1" with a TTL of 3 heartbeats: gone = the worker is dead
+    rf:worker:{id}:alive   STRING  "1" with a TTL of ALIVE_BEATS heartbeats: gone = dead
     rf:stats               HASH    farm counters: tiles_done, dead_letters, tile_s:<bucket>
 
 Delivery is at least once (a stream entry is pending on one consumer until acknowledged, and is
 reclaimed by another with XAUTOCLAIM once idle past the lease); results are exactly once: the
-COMMIT script checks, atomically, that the job and revision are live, that the committing
+commit script checks, atomically, that the job and revision are live, that the committing
 consumer still owns the entry (XACK would not check), and that the tile is not already committed,
 before it stores the pixels, counts them and acknowledges. A worker keeps its lease by resetting
-its entry's idle time (RENEW, which first checks ownership). Nothing crosses Redis as pickle.
+its entry's idle time (renew, which first checks ownership). Nothing crosses Redis as pickle.
+The state changes are the Lua scripts in worker/lua/; the constants they share (the group, the
+caps) are defined here and passed in with every call, never written in the Lua.
 """
 
 from __future__ import annotations
@@ -40,12 +43,23 @@ import secrets
 import time
 from dataclasses import dataclass
 from enum import StrEnum
+from importlib import resources
 
 import msgpack
+import numpy as np
 import redis
 
-GROUP = "workers"
-EVENTS_MAXLEN = 10_000
+from tracer.tiles import Rect, as_rect, tile_grid
+
+GROUP = "workers"  # the tile streams' consumer group
+EVENTS_MAXLEN = 10_000  # the events streams' approximate cap (XADD MAXLEN ~), per job and farm
+WAKE_MAXLEN = 100  # rf:assemble:wake's cap (LTRIM)
+CONSTANTS = (GROUP, EVENTS_MAXLEN, WAKE_MAXLEN)  # the head of every script's ARGV (lua/lib.lua)
+LEASE_MS = 30_000  # a tile idle this long is taken by another worker (XAUTOCLAIM min-idle)
+HEARTBEAT_S = 2.0  # a worker's heartbeat and lease-renewal period
+ALIVE_BEATS = 3  # a worker's alive key lasts this many heartbeat periods
+MAX_DELIVERIES = 5  # a tile delivered more often goes to the dead-letter stream
+ALL_JOBS = 10_000  # the most live jobs the reconciler and the queue depth look at
 TILE_SECONDS_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
 
 
@@ -106,160 +120,14 @@ K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
 
 
 # -- scripts (atomic state changes) --------------------------------------------------------------
-_LIB = """
-local function owner(stream, id)
-  local ok, p = pcall(redis.call, 'XPENDING', stream, 'workers', id, id, 1)
-  if not ok or #p == 0 then return false end
-  return p[1][2]
-end
-local function status_event(job_key, events, farm_events, job, status, now, err)
-  redis.call('HSET', job_key, 'status', status)
-  if status == 'rendering' then redis.call('HSET', job_key, 'started_at', now) end
-  if status == 'done' or status == 'failed' or status == 'cancelled' then
-    redis.call('HSET', job_key, 'finished_at', now)
-  end
-  redis.call('XADD', events, 'MAXLEN', '~', 10000, '*', 'type', 'status', 'status', status,
-             'error', err or '')
-  redis.call('XADD', farm_events, 'MAXLEN', '~', 10000, '*', 'type', 'status', 'job', job,
-             'status', status)
-end
-"""
-
-# KEYS: job, done, pixels, tiles, events, farm events, stats, assemble, active, wake
-# ARGV: job, rev, tile, entry, consumer, pixels, rays, seconds, rect, now, bucket
-_COMMIT = (
-    _LIB
-    + """
-local status = redis.call('HGET', KEYS[1], 'status')
-if not status then return 'gone' end
-local rev = redis.call('HGET', KEYS[1], 'revision')
-if (status ~= 'queued' and status ~= 'rendering') or rev ~= ARGV[2] then
-  pcall(redis.call, 'XACK', KEYS[4], 'workers', ARGV[4])
-  return 'stale'
-end
-if owner(KEYS[4], ARGV[4]) ~= ARGV[5] then return 'lost' end
-redis.call('XACK', KEYS[4], 'workers', ARGV[4])
-redis.call('XDEL', KEYS[4], ARGV[4])
-if redis.call('SADD', KEYS[2], ARGV[3]) == 0 then return 'duplicate' end
-redis.call('HSET', KEYS[3], ARGV[3], ARGV[6])
-local done = redis.call('HINCRBY', KEYS[1], 'tiles_done', 1)
-redis.call('HINCRBY', KEYS[1], 'rays', ARGV[7])
-redis.call('HINCRBYFLOAT', KEYS[1], 'worker_seconds', ARGV[8])
-redis.call('HINCRBY', KEYS[7], 'tiles_done', 1)
-redis.call('HINCRBY', KEYS[7], 'rays', ARGV[7])
-redis.call('HINCRBYFLOAT', KEYS[7], 'tile_s_sum', ARGV[8])
-redis.call('HINCRBY', KEYS[7], 'tile_s:' .. ARGV[11], 1)
-if status == 'queued' then
-  status_event(KEYS[1], KEYS[5], KEYS[6], ARGV[1], 'rendering', ARGV[10])
-end
-redis.call('XADD', KEYS[5], 'MAXLEN', '~', 10000, '*', 'type', 'tile', 'tile', ARGV[3],
-           'rect', ARGV[9], 'worker', ARGV[5], 'tiles_done', done)
-if done >= tonumber(redis.call('HGET', KEYS[1], 'tiles_total')) then
-  redis.call('SADD', KEYS[8], ARGV[1])
-  redis.call('ZREM', KEYS[9], ARGV[1])
-  redis.call('LPUSH', KEYS[10], ARGV[1])
-  redis.call('LTRIM', KEYS[10], 0, 99)
-end
-return 'committed'
-"""
-)
-
-# KEYS: tiles  ARGV: entry, consumer
-_RENEW = (
-    _LIB
-    + """
-if owner(KEYS[1], ARGV[1]) ~= ARGV[2] then return 0 end
-redis.call('XCLAIM', KEYS[1], 'workers', ARGV[2], 0, ARGV[1], 'JUSTID')
-return 1
-"""
-)
-
-# KEYS: job, events, farm events  ARGV: job, now
-_START = (
-    _LIB
-    + """
-if redis.call('HGET', KEYS[1], 'status') == 'queued' then
-  status_event(KEYS[1], KEYS[2], KEYS[3], ARGV[1], 'rendering', ARGV[2])
-end
-return 1
-"""
-)
-
-# KEYS: job, tiles, events, farm events, active, assemble  ARGV: job, new status, now, error
-_FINISH = (
-    _LIB
-    + """
-local status = redis.call('HGET', KEYS[1], 'status')
-if status ~= 'queued' and status ~= 'rendering' then return status or 'gone' end
-status_event(KEYS[1], KEYS[3], KEYS[4], ARGV[1], ARGV[2], ARGV[3], ARGV[4])
-if ARGV[4] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[4]) end
-redis.call('ZREM', KEYS[5], ARGV[1])
-redis.call('SREM', KEYS[6], ARGV[1])
-if ARGV[2] ~= 'done' then redis.call('DEL', KEYS[2]) end
-return ARGV[2]
-"""
-)
-
-# KEYS: job, done, tiles, assemble, wake  ARGV: job
-# Re-queues tiles that are neither committed nor in the stream (e.g. lost with Redis's last
-# second of AOF), and hands complete jobs to the assembler. Returns the number re-queued.
-_RECONCILE = """
-local status = redis.call('HGET', KEYS[1], 'status')
-if status ~= 'queued' and status ~= 'rendering' then return 0 end
-local total = tonumber(redis.call('HGET', KEYS[1], 'tiles_total'))
-local rev = redis.call('HGET', KEYS[1], 'revision')
-local width = tonumber(redis.call('HGET', KEYS[1], 'width'))
-local height = tonumber(redis.call('HGET', KEYS[1], 'height'))
-local size = tonumber(redis.call('HGET', KEYS[1], 'tile_size'))
-local scene = redis.call('HGET', KEYS[1], 'scene')
-local have = {}
-for _, t in ipairs(redis.call('SMEMBERS', KEYS[2])) do have[tonumber(t)] = true end
--- a lost stream (or one without its group) comes back with the group; BUSYGROUP is fine
-pcall(redis.call, 'XGROUP', 'CREATE', KEYS[3], 'workers', '0', 'MKSTREAM')
-local entries = redis.call('XRANGE', KEYS[3], '-', '+')
-for _, e in ipairs(entries) do
-  local f = e[2]
-  for i = 1, #f, 2 do if f[i] == 'tile' then have[tonumber(f[i + 1])] = true end end
-end
-local cols = math.ceil(width / size)
-local added = 0
-local done = redis.call('SCARD', KEYS[2])
-for t = 0, total - 1 do
-  if not have[t] then
-    local x0 = (t % cols) * size
-    local y0 = math.floor(t / cols) * size
-    redis.call('XADD', KEYS[3], '*', 'job', ARGV[1], 'rev', rev, 'tile', t, 'x0', x0, 'y0', y0,
-               'x1', math.min(x0 + size, width), 'y1', math.min(y0 + size, height), 'scene', scene)
-    added = added + 1
-  end
-end
-if done >= total and redis.call('SADD', KEYS[4], ARGV[1]) == 1 then
-  redis.call('LPUSH', KEYS[5], ARGV[1])
-  redis.call('LTRIM', KEYS[5], 0, 99)
-end
-return added
-"""
-
-# KEYS: job, tiles, events, farm events, active, assemble, dead, stats
-# ARGV: job, entry, tile, deliveries, consumer, now, error
-_DEADLETTER = (
-    _LIB
-    + """
-pcall(redis.call, 'XACK', KEYS[2], 'workers', ARGV[2])
-redis.call('XADD', KEYS[7], '*', 'job', ARGV[1], 'tile', ARGV[3], 'deliveries', ARGV[4],
-           'consumer', ARGV[5], 'error', ARGV[7], 'at', ARGV[6])
-redis.call('HINCRBY', KEYS[8], 'dead_letters', 1)
-local status = redis.call('HGET', KEYS[1], 'status')
-if status == 'queued' or status == 'rendering' then
-  redis.call('HSET', KEYS[1], 'error', ARGV[7])
-  status_event(KEYS[1], KEYS[3], KEYS[4], ARGV[1], 'failed', ARGV[6], ARGV[7])
-  redis.call('ZREM', KEYS[5], ARGV[1])
-  redis.call('SREM', KEYS[6], ARGV[1])
-  redis.call('DEL', KEYS[2])
-end
-return 1
-"""
-)
+# worker/lua/{name}.lua, each after lua/lib.lua (owner, status_event, wake_assembler), which
+# takes CONSTANTS from the head of ARGV; each script names its KEYS and its own arguments.
+_LUA = resources.files(__package__) / "lua"
+_LIB = (_LUA / "lib.lua").read_text(encoding="utf-8")
+_SCRIPTS = {
+    name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8")
+    for name in ("commit", "renew", "start", "finish", "reconcile", "deadletter")
+}
 
 
 @dataclass(frozen=True)
@@ -303,12 +171,43 @@ def new_job_id() -> str:
 
 
 def tile_rects(width: int, height: int, size: int) -> list[tuple[int, int, int, int]]:
-    """Row-major tiles, the same numbering the reconciler recomputes in Lua."""
-    return [
-        (x, y, min(x + size, width), min(y + size, height))
-        for y in range(0, height, size)
-        for x in range(0, width, size)
-    ]
+    """tracer.tiles.tile_grid (the one definition of the grid, which lua/reconcile.lua
+    recomputes) as (x0, y0, x1, y1) tuples, the spelling the farm's tests still use."""
+    return [(r.x0, r.y0, r.x1, r.y1) for r in tile_grid(width, height, size)]
+
+
+# -- tile pixels: the one codec of rf:job:{id}:pixels ---------------------------------------------
+def encode_pixels(pixels: np.ndarray, rect: Rect | tuple[int, int, int, int]) -> bytes:
+    """A rendered tile's (h, w, 3) RGB as stored: little-endian float32, row-major."""
+    r = as_rect(rect)
+    if np.shape(pixels) != (r.height, r.width, 3):
+        raise ValueError(f"tile pixels of shape {np.shape(pixels)} for the {_where(r)}, "
+                         f"expected {(r.height, r.width, 3)}")  # fmt: skip
+    return np.ascontiguousarray(pixels, dtype="<f4").tobytes()
+
+
+def decode_pixels(data: bytes, rect: Rect | tuple[int, int, int, int]) -> np.ndarray:
+    """The (h, w, 3) float32 RGB of a stored tile (a read-only view of `data`). Raises
+    ValueError when `data` is not the 12 bytes per pixel (RGB float32) the rectangle needs."""
+    r = as_rect(rect)
+    if len(data) != 12 * r.size:
+        raise ValueError(f"{len(data)} bytes of tile pixels for the {_where(r)}, expected "
+                         f"{12 * r.size} (RGB float32)")  # fmt: skip
+    return np.frombuffer(data, dtype="<f4").reshape(r.height, r.width, 3)
+
+
+def _where(r: Rect) -> str:
+    return f"{r.width}x{r.height} tile at ({r.x0}, {r.y0})"
+
+
+class _Script:
+    """A registered Lua script; every call passes CONSTANTS ahead of its own arguments."""
+
+    def __init__(self, client: redis.Redis, name: str):
+        self._script = client.register_script(_SCRIPTS[name])
+
+    def __call__(self, keys: list, args: list):
+        return self._script(keys=keys, args=[*CONSTANTS, *args])
 
 
 class Queue:
@@ -317,12 +216,12 @@ class Queue:
 
     def __init__(self, client: redis.Redis):
         self.r = client
-        self._commit = client.register_script(_COMMIT)
-        self._renew = client.register_script(_RENEW)
-        self._start = client.register_script(_START)
-        self._finish = client.register_script(_FINISH)
-        self._reconcile = client.register_script(_RECONCILE)
-        self._deadletter = client.register_script(_DEADLETTER)
+        self._commit = _Script(client, "commit")
+        self._renew = _Script(client, "renew")
+        self._start = _Script(client, "start")
+        self._finish = _Script(client, "finish")
+        self._reconcile = _Script(client, "reconcile")
+        self._deadletter = _Script(client, "deadletter")
 
     @classmethod
     def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
@@ -360,7 +259,7 @@ class Queue:
     ) -> str:
         """Queue every tile of a new job atomically (MULTI/EXEC); the scene must be stored."""
         job = job_id or new_job_id()
-        rects = tile_rects(width, height, tile_size)
+        rects = tile_grid(width, height, tile_size)
         created = now_s()
         record = {
             "id": job, "name": name, "status": Status.QUEUED.value, "tiles_total": len(rects),
@@ -373,9 +272,9 @@ class Queue:
         p.hset(k_job(job), mapping=record)
         p.zadd(K_JOBS, {job: int(created * 1000)})
         p.xgroup_create(k_tiles(job), GROUP, id="0", mkstream=True)
-        for t, (x0, y0, x1, y1) in enumerate(rects):
-            p.xadd(k_tiles(job), {"job": job, "rev": 1, "tile": t, "x0": x0, "y0": y0,
-                                  "x1": x1, "y1": y1, "scene": scene_hash})  # fmt: skip
+        for t, r in enumerate(rects):
+            p.xadd(k_tiles(job), {"job": job, "rev": 1, "tile": t, "x0": r.x0, "y0": r.y0,
+                                  "x1": r.x1, "y1": r.y1, "scene": scene_hash})  # fmt: skip
         p.zadd(K_ACTIVE, {job: priority})
         p.xadd(k_events(job), {"type": "status", "status": "queued", "error": ""},
                maxlen=EVENTS_MAXLEN, approximate=True)  # fmt: skip
@@ -530,7 +429,7 @@ class Queue:
                                          K_WAKE], args=[job]))  # fmt: skip
 
     def reconcile_all(self) -> int:
-        return sum(self.reconcile(j) for j in self.active_jobs(limit=10_000))
+        return sum(self.reconcile(j) for j in self.active_jobs(limit=ALL_JOBS))
 
     def to_assemble(self) -> list[str]:
         return [_s(j) for j in self.r.smembers(K_ASSEMBLE)]
@@ -619,7 +518,7 @@ class Queue:
     def queue_depth(self) -> int:
         """Outstanding tiles (queued or being rendered) over all live jobs."""
         p = self.r.pipeline(transaction=False)
-        jobs = self.active_jobs(limit=10_000)
+        jobs = self.active_jobs(limit=ALL_JOBS)
         for j in jobs:
             p.xlen(k_tiles(j))
         return int(sum(p.execute())) if jobs else 0

@@ -1,0 +1,18 @@
+-- Give up on a tile: acknowledge it, record it in the dead-letter stream, and fail its job if
+-- the job is still live (the other jobs go on).
+local job_key, tiles, events, farm_events, active, assemble, dead, stats = unpack(KEYS)
+local job, entry, tile, deliveries, consumer, now, err = unpack(ARGS)
+
+pcall(redis.call, 'XACK', tiles, GROUP, entry)
+redis.call('XADD', dead, '*', 'job', job, 'tile', tile, 'deliveries', deliveries,
+           'consumer', consumer, 'error', err, 'at', now)
+redis.call('HINCRBY', stats, 'dead_letters', 1)
+local status = redis.call('HGET', job_key, 'status')
+if status == 'queued' or status == 'rendering' then
+  redis.call('HSET', job_key, 'error', err)
+  status_event(job_key, events, farm_events, job, 'failed', now, err)
+  redis.call('ZREM', active, job)
+  redis.call('SREM', assemble, job)
+  redis.call('DEL', tiles)
+end
+return 1

@@ -1,0 +1,13 @@
+-- Finish a live job (done, failed or cancelled); a job no longer done keeps no queued tiles.
+-- Returns the new status, or the job's status if it was not live ('gone' if it does not exist).
+local job_key, tiles, events, farm_events, active, assemble = unpack(KEYS)
+local job, new_status, now, err = unpack(ARGS)
+
+local status = redis.call('HGET', job_key, 'status')
+if status ~= 'queued' and status ~= 'rendering' then return status or 'gone' end
+status_event(job_key, events, farm_events, job, new_status, now, err)
+if err ~= '' then redis.call('HSET', job_key, 'error', err) end
+redis.call('ZREM', active, job)
+redis.call('SREM', assemble, job)
+if new_status ~= 'done' then redis.call('DEL', tiles) end
+return new_status
