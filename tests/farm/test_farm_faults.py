@@ -126,7 +126,8 @@ def test_kill9_mid_tile_repeatedly(redis_server, queue, tmp_path):
 def test_stalled_worker_late_result_is_discarded(redis_server, queue, tmp_path):
     """SIGSTOP a worker holding a tile; past the lease another worker takes the tile and commits
     it. After SIGCONT the stalled worker finishes its render, and its commit is refused (lost or
-    duplicate): one commit per tile, the image unchanged and bit-identical."""
+    duplicate): one commit per tile, the image unchanged and bit-identical, and the worker's own
+    count holds only the tiles it committed."""
     with Reconciler(queue), Workers(redis_server.url, tmp_path, n=2) as farm:
         farm.wait_ready(queue)
         job = submit(queue, HEAVY, 16)
@@ -150,12 +151,15 @@ def test_stalled_worker_late_result_is_discarded(redis_server, queue, tmp_path):
         before = stitch(queue, job)
         stats_before = queue.stats()["tiles_done"]
 
+        # SIGTERM right after SIGCONT: the worker finishes the stalled tile, sends its result and
+        # exits, so once it has exited its late result has been settled, however it was
         proc.signal(signal.SIGCONT)
-        late = re.compile(rf"job {job} tile {tile}: result (lost|duplicate), discarded")
-        wait_for(lambda: late.search(proc.log()), 20, "the late result to be discarded", diag)
         proc.signal(signal.SIGTERM)
         assert proc.popen.wait(20) == 0, diag()
 
+        (info,) = [w for w in queue.workers() if w["id"] == proc.consumer]  # its final counts
+        mine = sum(1 for w in worker_of(queue, job).values() if w == proc.consumer)
+        assert int(info["tiles_done"]) == mine, f"{info}: committed {mine}\n{diag()}"
         assert queue.stats()["tiles_done"] == stats_before
         assert_exactly_once(queue, [job], diag=diag)
         after = stitch(queue, job)
@@ -207,14 +211,15 @@ def test_a_worker_outlives_redis_going_silent(redis_server, queue, tmp_path):
             return describe(queue, job, workers=farm)
 
         wait_for(lambda: len(committed(queue, job)) >= 3, JOB_TIMEOUT, "3 tiles", diag)
+        (proc,) = farm.procs
         os.kill(redis_server.pid, signal.SIGSTOP)
-        try:
-            time.sleep(7.0)  # past the worker's 5 s socket timeout
+        try:  # silent until the worker has seen a command time out (its 5 s socket timeout)
+            wait_for(lambda: "Redis unreachable; retrying" in proc.log(), 60,
+                     "the worker to see Redis time out", diag)  # fmt: skip
         finally:
             os.kill(redis_server.pid, signal.SIGCONT)
         assert len(committed(queue, job)) < 30, "the job finished before Redis went silent"
         wait_all_committed(queue, job, JOB_TIMEOUT, diag)
-        (proc,) = farm.procs
         assert proc.running, f"the worker died while Redis was silent\n{diag()}"
         assert "Redis unreachable; retrying" in proc.log(), proc.log()[-2000:]
         assert "TimeoutError" in proc.log()
@@ -331,16 +336,15 @@ def test_cancel_mid_job(redis_server, queue, tmp_path):
         assert late.tile == tile
         zeros = np.zeros((late.y1 - late.y0, late.x1 - late.x0, 3), "<f4").tobytes()
         assert queue.commit(late, proc.consumer, zeros, 1, 0.1) == "stale"
-        # ...and the worker's own: it finishes the render, its commit comes back stale.
-        if tile not in done_at_cancel:
-            stale = f"job {a} tile {tile}: result stale, discarded"
-            wait_for(lambda: stale in proc.log(), 20, "the in-flight result to be stale", diag)
-
         wait_all_committed(queue, b, JOB_TIMEOUT, diag)
         assert_exactly_once(queue, [b], farm_total=False, diag=diag)
         assert_identical(finish(queue, b), reference(SMALL, 16))
         assert queue.queue_depth() == 0
-        time.sleep(0.3)
+        assert len(farm.running()) == 2, diag()
+        # ...and the worker's own, whenever it comes: SIGTERM makes each worker finish the tile
+        # it holds, send the result and exit, so after the exits every late result is settled
+        farm.stop_all()
+        assert [p.returncode for p in farm.procs] == [0, 0], diag()
 
         assert committed(queue, a) == done_at_cancel, "tiles were committed after the cancel"
         assert queue.tile_pixels(a) == pixels_at_cancel, "pixels changed after the cancel"
@@ -350,7 +354,6 @@ def test_cancel_mid_job(redis_server, queue, tmp_path):
         events = all_events(queue, a)
         cut = next(i for i, (_, f) in enumerate(events) if f.get("status") == "cancelled")
         assert all(f["type"] != "tile" for _, f in events[cut:]), events[cut:]
-        assert len(farm.running()) == 2, diag()
 
 
 # -- 7 ------------------------------------------------------------------------------------------
