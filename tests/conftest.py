@@ -23,6 +23,21 @@ if TESTS_DIR not in sys.path:
     sys.path.insert(0, TESTS_DIR)
 
 
+def pytest_configure(config):
+    """The suite's markers, registered so that --strict-markers accepts them. `make test` runs
+    every test; `pytest -m "not slow"` is the quick loop."""
+    config.addinivalue_line(
+        "markers",
+        "slow: more than ~3 s on 2 cores (real worker processes and their faults, network "
+        "namespaces, a million triangles): left out by -m 'not slow'",
+    )
+    config.addinivalue_line(
+        "markers",
+        "browser: drives Debian's headless Chromium (tests/service/test_dashboard.py); skipped, "
+        "saying why, where it is missing (`make browser`)",
+    )
+
+
 @pytest.fixture(scope="module", params=["native", "numpy"])
 def kernel(request):
     """The tracer's hits stage for a whole module, by RAYFARM_KERNEL (tracer/native): the

@@ -790,6 +790,7 @@ def healthcheck(*args: str, url: str, **env: str) -> tuple[int, str]:
     return res.returncode, res.stdout + res.stderr
 
 
+@pytest.mark.slow
 def test_healthcheck_worker_heartbeat(redis_server, redis_client, tmp_path):
     from worker.queue import Queue
 
@@ -835,6 +836,7 @@ def test_healthcheck_stuck_tile(redis_server, redis_client, tmp_path):
     assert healthcheck(*args, url=redis_server.url)[0] == 0
 
 
+@pytest.mark.slow
 def test_healthcheck_real_worker(redis_server, redis_client, tmp_path):
     """A real `rayfarm worker`: healthy while it runs, unhealthy once stopped past its TTL."""
     from farm_harness import Workers

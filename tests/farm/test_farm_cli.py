@@ -50,6 +50,7 @@ def _children(pid: int) -> list[int]:
     return [int(x) for x in out.split()]
 
 
+@pytest.mark.slow
 def test_up_submit_wait_download_then_ctrl_c(tmp_path):
     """One command brings up Redis, the API and workers; submit --wait -o downloads an image
     bit-identical to a local render; Ctrl-C (SIGINT) stops every process it started."""

@@ -92,6 +92,7 @@ def test_farm_image_is_bit_identical(redis_server, queue, tmp_path, n_workers):
 
 
 # -- 2 ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_kill9_mid_tile_repeatedly(redis_server, queue, tmp_path):
     """SIGKILL a worker in the middle of a tile three times during one job, starting a
     replacement each time: each orphaned tile is reclaimed past its lease and rendered by another
@@ -123,6 +124,7 @@ def test_kill9_mid_tile_repeatedly(redis_server, queue, tmp_path):
 
 
 # -- 3 ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_stalled_worker_late_result_is_discarded(redis_server, queue, tmp_path):
     """SIGSTOP a worker holding a tile; past the lease another worker takes the tile and commits
     it. After SIGCONT the stalled worker finishes its render, and its commit is refused (lost or
@@ -168,6 +170,7 @@ def test_stalled_worker_late_result_is_discarded(redis_server, queue, tmp_path):
 
 
 # -- 4 ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_redis_crash_mid_job(redis_server, queue, tmp_path):
     """SIGKILL Redis in the middle of a job, restart it on the same AOF: the workers reconnect,
     the reconciler re-queues whatever the crash lost, the job completes exactly once."""
@@ -197,6 +200,7 @@ def test_redis_crash_mid_job(redis_server, queue, tmp_path):
         assert_identical(finish(queue, job), reference(HEAVY, 16))
 
 
+@pytest.mark.slow
 def test_a_worker_outlives_redis_going_silent(redis_server, queue, tmp_path):
     """Redis stops answering mid-job (SIGSTOP: to a worker that is what a cut link looks like,
     its commands time out after max(5 s, 2 leases)): the worker logs it and keeps retrying, and
@@ -228,6 +232,7 @@ def test_a_worker_outlives_redis_going_silent(redis_server, queue, tmp_path):
 
 
 # -- 5 ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_poison_tile_is_dead_lettered(redis_server, queue, tmp_path):
     """A tile that crashes every worker that takes it (os._exit(70)) is delivered
     --max-deliveries (2) times, then dead-lettered: its job fails naming the tile; a job queued
@@ -380,6 +385,7 @@ def test_priority_job_first(redis_server, queue, tmp_path):
 
 
 # -- 8 ------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_sigterm_finishes_current_tile(redis_server, queue, tmp_path):
     """SIGTERM in the middle of a tile: the worker commits that tile, takes no other, exits 0,
     and says it is gone at once (its alive key is deleted, not left to expire)."""

@@ -60,6 +60,8 @@ from tracer.world import World
 from worker.queue import Queue
 from worker.redis_server import find_redis_server
 
+pytestmark = pytest.mark.slow  # 25-45 s: a farm in six namespaces, a cut link, two jobs
+
 ROOT = Path(__file__).resolve().parents[2]
 SUBNET = "10.213.77"
 HOSTS = {"redis": 1, "api": 2, "w1": 11, "w2": 12, "ctl": 100}

@@ -31,7 +31,10 @@ from tracer.imageio import read_image
 from worker.queue import Queue, tile_rects
 
 _missing = browser_missing()
-pytestmark = pytest.mark.skipif(_missing is not None, reason=f"browser tests: {_missing}")
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(_missing is not None, reason=f"browser tests: {_missing}"),
+]
 if _missing is None:
     from playwright.sync_api import expect, sync_playwright
 

@@ -276,6 +276,7 @@ def bumpy_sphere() -> trimesh.Trimesh:
     return trimesh.Trimesh(0.08 * v * bump[:, None], mesh.faces, process=False)
 
 
+@pytest.mark.slow
 def test_million_triangle_mesh_loads_and_renders(tmp_path, record_property):
     """A mesh of 81,920 triangles (bumpy_sphere) subdivided twice: 1,310,720 triangles, written
     as binary PLY and rendered at 64x48 through a `mesh` object. Midpoint subdivision keeps the
