@@ -38,21 +38,6 @@ def pytest_configure(config):
     )
 
 
-@pytest.fixture(scope="module", params=["native", "numpy"])
-def kernel(request):
-    """The tracer's hits stage for a whole module, by RAYFARM_KERNEL (tracer/native): the
-    compiled kernel, then the numpy hull walk, so every test of a module that uses this
-    fixture (``pytestmark = pytest.mark.usefixtures("kernel")``) runs against both. A module's
-    own module-scoped Worlds must take this fixture too, or they would be built only once."""
-    from tracer import native
-
-    if request.param == "native" and native.load() is None:
-        pytest.skip(f"native kernel unavailable: {native.unavailable_reason()}")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("RAYFARM_KERNEL", request.param)
-        yield request.param
-
-
 @pytest.fixture(scope="session")
 def redis_server(tmp_path_factory):
     """A RedisServer running for the whole session (AOF on, data in a session tmp dir)."""

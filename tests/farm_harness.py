@@ -29,8 +29,9 @@ import uvicorn
 
 from service.app import create_app
 from service.settings import Settings
+from tracer.identity import canonical_json, scene_hash
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import canonical_json, load_scene, scene_hash
 from tracer.world import World
 from worker.queue import GROUP, Queue, k_done, k_tiles, tile_rects
 from worker.redis_server import free_port

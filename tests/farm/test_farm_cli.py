@@ -16,8 +16,8 @@ import pytest
 
 from scenes import feature_scene
 from tracer.imageio import read_image
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import load_scene
 from tracer.world import World
 from worker.redis_server import free_port
 

@@ -54,8 +54,8 @@ from farm_harness import (
 from scenes import feature_scene
 from tracer import native
 from tracer.imageio import read_image
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import load_scene
 from tracer.world import World
 from worker.queue import Queue
 from worker.redis_server import find_redis_server

@@ -23,8 +23,8 @@ from farm_harness import ApiServer
 from scenes import feature_scene
 from service.settings import Settings
 from tracer.imageio import linear_to_srgb8, read_image
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import load_scene
 from tracer.world import World
 from worker.loop import Worker, WorkerConfig
 from worker.queue import Queue

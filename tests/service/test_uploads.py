@@ -27,7 +27,8 @@ from service.uploads import (
     upload_from_body,
     upload_from_parts,
 )
-from tracer.scene import canonical_json, load_scene, scene_hash
+from tracer.identity import canonical_json, scene_hash
+from tracer.loading import load_scene
 
 TRIANGLE_OBJ = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
 

@@ -1,7 +1,7 @@
 """Self-intersection ("shadow acne") at any scene scale, in the style of pbrt-v4's shapes_test.
 
 For each primitive, alone in its World, scaled and translated: random rays find hit points; rays
-spawned from them with the tracer's own offset (offset_origin, SPAWN_EPS) must not find their own
+spawned from them with the tracer's own offset (tracer/spawn.py) must not find their own
 surface again. Rays are seeded numpy random streams, so every run checks the same rays.
 """
 
@@ -12,12 +12,11 @@ import pytest
 import trimesh
 
 from scenes import one_scene, transformed
-from tracer.intersect import MISS, SPHERE, TRIANGLE
-from tracer.scene import load_scene
-from tracer.shading import offset_origin
-from tracer.world import SPAWN_EPS, World
-
-pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+from tracer.hits import MISS, SPHERE, TRIANGLE
+from tracer.loading import load_scene
+from tracer.spawn import spawn as spawn_rays
+from tracer.surfaces import surfaces
+from tracer.world import World
 
 N = 2000  # rays shot at each primitive
 PLACES = [(1e-4, 0.0), (1.0, 0.0), (1e6, 0.0), (1e-4, 1e5), (1.0, 1e5), (1e6, 1e5)]
@@ -64,26 +63,26 @@ def hits(world: World, scale: float, shift: float, rng):
     o_w = centre + scale * 4.0 * unit(rng.normal(size=(N, 3)))
     t_w = centre + scale * rng.uniform(-1.5, 1.5, size=(N, 3))
     o, d = world.to_local(o_w), unit(t_w - o_w)
-    h = world.geometry.closest(o, d, np.full(N, -1))
+    h = world.hits.closest(o, d, np.full(N, -1))
     rows = np.flatnonzero(h.kind != MISS)
     assert rows.size > N // 10  # enough hits to mean something
-    return h, rows, world.surface(h, rows, o[rows], d[rows]), d[rows]
+    return h, rows, surfaces(world.prims, h, rows, o[rows], d[rows]), d[rows]
 
 
 def spawn(world: World, s, toward_n: np.ndarray, rng):
     """Random unit directions on the side of toward_n, and their offset origins."""
     w = unit(rng.normal(size=toward_n.shape))
     w = w * np.where(dot(w, toward_n) < 0.0, -1.0, 1.0)[:, None]
-    return offset_origin(s.p, s.ng, w, SPAWN_EPS), w
+    return spawn_rays(s.p, s.ng, w)[0], w
 
 
 def assert_escapes(world: World, o, d, origin) -> None:
     """Nothing else in the world: the rays hit nothing, and shadow rays are not blocked."""
-    h = world.geometry.closest(o, d, origin)
+    h = world.hits.closest(o, d, origin)
     bad = np.flatnonzero(h.kind != MISS)
     assert bad.size == 0, f"{bad.size} self-hits, t = {h.t[bad][:5]}"
     assert np.isinf(h.t).all()
-    assert not world.geometry.occluded(o, d, np.full(len(o), 10.0), origin).any()
+    assert not world.hits.occluded(o, d, np.full(len(o), 10.0), origin).any()
 
 
 @pytest.mark.parametrize(("kind", "scale", "shift"), CASES)
@@ -113,9 +112,9 @@ def test_inward_sphere_rays_hit_the_far_side_at_the_chord(scale, shift):
     world = world_of(OBJECTS["sphere"], scale, shift)
     _, _, s, _ = hits(world, scale, shift, rng)
     o2, d2 = spawn(world, s, -s.ng, rng)
-    h = world.geometry.closest(o2, d2, s.prim)
+    h = world.hits.closest(o2, d2, s.prim)
     np.testing.assert_array_equal(h.kind, SPHERE)
-    c, r = world.geometry.sph_center[0], world.geometry.sph_radius[0]
+    c, r = world.prims.sph_center[0], world.prims.sph_radius[0]
     oc = o2 - c
     b = dot(oc, d2)
     chord = -b + np.sqrt(b * b - dot(oc, oc) + r * r)
@@ -131,12 +130,14 @@ def test_inward_mesh_rays_hit_another_face_on_the_hull(scale, shift):
     world = world_of(OBJECTS["mesh"], scale, shift)
     h0, rows, s, _ = hits(world, scale, shift, rng)
     o2, d2 = spawn(world, s, -s.ng, rng)
-    h = world.geometry.closest(o2, d2, s.prim)
+    h = world.hits.closest(o2, d2, s.prim)
     np.testing.assert_array_equal(h.kind, TRIANGLE)
     assert (h.idx != h0.idx[rows]).all()
     p2 = o2 + h.t[:, None] * d2
-    geo = world.geometry
-    plane_dist = np.einsum("kfi,fi->kf", p2[:, None, :] - geo.tri_v0[None], geo.tri_ng)
+    prims = world.prims
+    plane_dist = np.einsum(
+        "kfi,fi->kf", p2[:, None, :] - prims.tri_corners[None, :, 0], prims.tri_ng
+    )
     np.testing.assert_allclose(plane_dist.max(axis=1), 0.0, rtol=0, atol=1e-6)
 
 
@@ -157,9 +158,9 @@ def test_contact_shadow_under_a_resting_sphere(scale, shift):
     light_w = p_w + [0.0, 3.0 * scale, 0.0]
     p, light = world.to_local(p_w), world.to_local(light_w)
     up = np.tile([0.0, 1.0, 0.0], (len(p), 1))
-    o = offset_origin(p, up, up, SPAWN_EPS)
+    o = spawn_rays(p, up, up)[0]
     dist = np.linalg.norm(light - o, axis=1)
-    blocked = world.geometry.occluded(o, up, dist, np.full(len(p), -1))
+    blocked = world.hits.occluded(o, up, dist, np.full(len(p), -1))
     np.testing.assert_array_equal(blocked, [True, True, True, False])
 
 

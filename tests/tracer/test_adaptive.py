@@ -17,15 +17,15 @@ import pytest
 
 from scenes import feature_scene, one_scene
 from tracer.adaptive import neighbour_contrast, render_tile_adaptive, sample_sums, spread
+from tracer.identity import canonical_json
+from tracer.loading import load_scene
 from tracer.parallel import render_parallel
 from tracer.render import render_image, render_tile
 from tracer.sampling import progressive_offsets
-from tracer.scene import SceneError, canonical_json, load_scene
+from tracer.scene import SceneError
 from tracer.tiles import Rect
 from tracer.whitted import new_stats
 from tracer.world import World
-
-pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
 
 BG = [0.05, 0.05, 0.1]
 
@@ -110,7 +110,7 @@ def test_samples_depend_only_on_seed_pixel_and_index():
 
 # -- adaptive sampling ---------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def adaptive_world(kernel) -> World:
+def adaptive_world() -> World:
     return World(load_scene(adaptive_doc()))
 
 

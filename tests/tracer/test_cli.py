@@ -16,9 +16,10 @@ import numpy as np
 import pytest
 
 from scenes import feature_scene
+from tracer.identity import scene_hash
 from tracer.imageio import linear_to_srgb8, read_image
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import load_scene, scene_hash
 from tracer.whitted import new_stats
 from tracer.world import World
 

@@ -15,13 +15,12 @@ import pytest
 from scenes import one_scene
 from tracer.geometry import cone, plane, sphere, triangle
 from tracer.geometry.polygon import Polygons
-from tracer.intersect import PLANE, TRIANGLE
+from tracer.hits import PLANE, TRIANGLE
+from tracer.loading import load_scene
 from tracer.render import render_tile
-from tracer.scene import load_scene
 from tracer.shading import reflect, refract, surface_color
+from tracer.surfaces import surfaces
 from tracer.world import World
-
-pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
 
 rows = np.atleast_2d
 
@@ -196,9 +195,9 @@ def test_barycentric_shading_normal():
     p = bary @ TRI
     o = world.to_local(p + [0, 0, 1])
     d = np.tile([0.0, 0, -1], (len(p), 1))
-    h = world.geometry.closest(o, d, np.full(len(p), -1))
+    h = world.hits.closest(o, d, np.full(len(p), -1))
     np.testing.assert_array_equal(h.kind, TRIANGLE)
-    s = world.surface(h, np.arange(len(p)), o, d)
+    s = surfaces(world.prims, h, np.arange(len(p)), o, d)
     np.testing.assert_allclose(world.to_world(s.p), p, rtol=0, atol=1e-12)
     np.testing.assert_allclose(s.ns, unit(bary @ TRI_N), rtol=0, atol=1e-6)
     np.testing.assert_allclose(s.ns[-2:], TRI_N[1:], rtol=0, atol=1e-6)  # the vertices 1 and 2
@@ -323,9 +322,9 @@ def test_checker_on_a_plane(y, x, z, odd):
     )
     world = World(load_scene(doc))
     o, d = world.to_local(np.array([[x, 1.0, z]])), rows((0.0, -1, 0))
-    h = world.geometry.closest(o, d, np.array([-1]))
+    h = world.hits.closest(o, d, np.array([-1]))
     assert h.kind[0] == PLANE
-    s = world.surface(h, np.array([0]), o, d)
+    s = surfaces(world.prims, h, np.array([0]), o, d)
     expected = floor["checker"]["color"] if odd else floor["color"]
     np.testing.assert_array_equal(surface_color(world, s.mat, s.p)[0], expected)
 
@@ -386,30 +385,3 @@ def test_light_behind_the_surface_costs_no_shadow_ray(light_z, shadow_rays):
     assert stats["shadow"] == shadow_rays and stats["eye"] == MW * MH
     ambient_only = np.allclose(img, 0.2 * np.array([0.5, 0.25, 1.0]), rtol=0, atol=1e-7)
     assert ambient_only == (shadow_rays == 0)
-
-
-def test_embree_mesh_from_face_tuples_hits_like_the_int_array():
-    """EmbreeMesh hands embreex its faces as tuples (a faster copy): the same faces, so the
-    same nearest face, t, u and v as building from the (n, 3) int32 array itself."""
-    from embreex import rtcore_scene
-    from embreex.mesh_construction import TriangleMesh
-
-    from tracer.accel import Counters, EmbreeMesh, face_rows
-
-    rng = np.random.default_rng(7)
-    v = rng.random((300, 3)).astype(np.float32)
-    f = rng.integers(0, 300, (500, 3)).astype(np.int32)
-    assert face_rows(f)[17] == tuple(f[17].tolist()) and len(face_rows(f[:0])) == 0
-    o = rng.random((2000, 3)).astype(np.float32)
-    d = rng.normal(size=(2000, 3)).astype(np.float32)
-    d /= np.linalg.norm(d, axis=1)[:, None]
-    plain = rtcore_scene.EmbreeScene()
-    keep_alive = TriangleMesh(plain, v, f)
-    want = plain.run(o, d, dists=np.full(2000, 1e30, np.float32), output=1)
-    del keep_alive  # the mesh object outlives the query it was built for
-    t, face, u, w = EmbreeMesh(v, f).intersect(o, d, np.full(2000, 1e30), Counters())
-    assert (face >= 0).sum() > 100  # enough hits for the comparison to mean something
-    np.testing.assert_array_equal(face, want["primID"])
-    np.testing.assert_array_equal(t, want["tfar"])
-    np.testing.assert_array_equal(u, want["u"])
-    np.testing.assert_array_equal(w, want["v"])

@@ -1,9 +1,10 @@
-"""The native hits stage (tracer/native: kernel.c on Embree's C API) against the numpy hull walk.
+"""The hits stage (tracer/native: kernel.c on Embree 4) against a brute-force oracle.
 
-The two must give the same hits bit for bit: kernel.c computes every float64 test by the same
-operations as tracer/geometry/*.py and refines triangle hits the same way, so the only answers
-allowed to differ are exact ties between coincident surfaces (which the numpy walk breaks by
-traversal order and the kernel by the lower index).
+tests/hits_oracle.py tests every ray against every primitive with the float64 reference formulas
+of tracer/geometry/*.py. The kernel computes each test by the same operations (compiled with
+-ffp-contract=off), refines triangle hits on their plane the same way and breaks exact ties the
+same way (the lower kind, then index), so t, kind and index must be equal bit for bit; triangle
+barycentrics are Embree's float32 ones, compared within their float32 rounding.
 """
 
 from __future__ import annotations
@@ -11,30 +12,22 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import hits_oracle
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from scenes import one_scene
-from tracer import native, shading
+from tracer import shading
 from tracer.geometry import sphere as sphere_geo
-from tracer.intersect import POLYGON, TRIANGLE, Geometry
-from tracer.render import render_image
-from tracer.scene import load_scene
-from tracer.world import SPAWN_EPS, World
+from tracer.hits import MISS, POLYGON, TRIANGLE
+from tracer.loading import load_scene
+from tracer.spawn import spawn
+from tracer.surfaces import surfaces
+from tracer.world import World
 
-SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
-
-needs_native = pytest.mark.skipif(
-    native.mode() == "numpy" or native.load() is None,
-    reason=f"native kernel unavailable: {native.unavailable_reason()}",
-)
-
-
-def build(doc_or_scene, kernel: str, monkeypatch) -> World:
-    scene = load_scene(doc_or_scene) if isinstance(doc_or_scene, dict) else doc_or_scene
-    with monkeypatch.context() as mp:
-        mp.setenv("RAYFARM_KERNEL", kernel)
-        return World(scene)
+SPD = Path(__file__).resolve().parents[1] / "data" / "spd"
 
 
 def star(rng, centre, points: int = 5) -> list:
@@ -80,77 +73,111 @@ def random_doc(seed: int = 7) -> dict:
     return one_scene(objs, {"m": {"color": [0.5, 0.5, 0.5]}})
 
 
-def same_hits(walk, kern) -> None:
-    """The numpy walk's hits and the kernel's: see the test below."""
-    for field in ("t", "kind", "idx"):
-        np.testing.assert_array_equal(getattr(kern, field), getattr(walk, field), err_msg=field)
+def uv_bound(prims, f, o, d) -> np.ndarray:
+    """The float32 error bound of Embree's barycentrics for rays (o, d) on triangles f.
+
+    Embree computes (u, v) by the watertight test in float32, from float32 corners and ray:
+    - rounding them (2^-24 of M, the largest coordinate) moves the hit point by that much, so
+      (u, v) by up to that over the triangle's height 2A/L (A its area, L its longest edge);
+    - each edge function is a difference of products of coordinates of size R (the corners
+      seen from the ray origin), and u one of three such over their sum, 2A·|cos θ| (θ the angle
+      to the normal): 2^-24 · R² over 2A·|cos θ| a rounding.
+    Eight of each bound it (measured on these scenes: at most 1.4 of one)."""
+    c = prims.tri_corners[f]
+    reach = np.abs(c - o[:, None, :]).max(axis=(1, 2))
+    area2 = np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+    cos = np.abs((d * prims.tri_ng[f]).sum(axis=1))
+    size = np.maximum(np.abs(c).max(axis=(1, 2)), np.abs(o).max(axis=1))
+    edge = np.linalg.norm(c - np.roll(c, 1, axis=1), axis=2).max(axis=1)
+    return 8 * 2.0**-24 * (size * edge + reach * reach / cos) / area2
+
+
+def same_hits(kern, want, prims, o, d) -> None:
+    """t and kind bit for bit; the index too, except for a ray through the edge two triangles
+    share (at the same t), within Embree's float32 error of it: there either answer is right;
+    triangle barycentrics within their float32 error bound (uv_bound)."""
+    for field in ("t", "kind"):
+        np.testing.assert_array_equal(getattr(kern, field), getattr(want, field), err_msg=field)
+    tri = want.kind == TRIANGLE
+    edge = np.flatnonzero(tri & (kern.idx != want.idx))
+    for h in (kern, want):
+        u, v = h.u[edge], h.v[edge]
+        gap = np.minimum(np.minimum(u, v), 1.0 - u - v)
+        assert (gap <= uv_bound(prims, h.idx[edge], o[edge], d[edge])).all(), (edge, gap)
+    np.testing.assert_array_equal(kern.idx[~tri], want.idx[~tri], err_msg="idx")
+    same = np.flatnonzero(tri & (kern.idx == want.idx))
+    bound = uv_bound(prims, want.idx[same], o[same], d[same])
     for field in ("u", "v"):
-        w, k = getattr(walk, field), getattr(kern, field)
-        np.testing.assert_allclose(k, w, rtol=0, atol=4e-6, err_msg=field)
-    assert (walk.kind == TRIANGLE).sum() > 1000  # enough triangle hits to compare
+        err = np.abs(getattr(kern, field)[same] - getattr(want, field)[same])
+        assert (err <= bound).all(), (field, err.max(), bound[err.argmax()])
+    assert edge.size <= 0.02 * max(1, tri.sum())  # edges are rare, not a loophole
 
 
-@needs_native
-def test_every_hit_and_shadow_agrees_bit_for_bit_with_the_numpy_walk(monkeypatch):
-    """40,000 rays from all over the box, then rays spawned from their hits as the tracer spawns
-    them (origin primitive, outward side; half of them into the solid they leave): t, kind,
-    index of every hit and every shadow answer are identical. Triangle barycentrics are
-    Embree's float32 ones: identical where the walk found the triangle from the ray's own
-    origin, within 4e-6 where it had restarted past a hull face. Embree then saw the float32
-    point o + t·d as the origin: rounding it (|coordinates| < 2 normalised, so <= 1.2e-7 each,
-    2e-7 in all) moves a barycentric by up to that over the triangle's height, whose smallest in
-    this scene is 0.072 normalised: 2.9e-6, plus Embree's own float32 arithmetic (measured:
-    1.6e-6 at most).
-
-    The first rays start outside every hull: the walk tests the hulls holding a ray's origin
-    only for the surface the ray leaves and for the eye (the tracer's two kinds of origin), so an
-    undeclared origin inside a hull is outside its contract (the kernel has no such limit)."""
-    doc = random_doc()
-    walk, kern = (build(doc, k, monkeypatch).geometry for k in ("numpy", "native"))
-    assert type(walk) is Geometry and type(kern).__name__ == "NativeGeometry"
-    rng = np.random.default_rng(3)
-    world = build(doc, "native", monkeypatch)
-    o = world.to_local(rng.uniform(-3, 3, (60_000, 3)))
-    gap = np.linalg.norm(o[:, None, :] - walk.ball_c[None], axis=2) - walk.ball_r[None]
-    o = o[(gap > 0.0).all(axis=1)][:40_000]
-    n = len(o)
-    assert n == 40_000
+def random_rays(world: World, rng, n: int):
+    o = world.to_local(rng.uniform(-3, 3, (n, 3)))
     d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1)[:, None]
+    return o, d / np.linalg.norm(d, axis=1)[:, None]
+
+
+def test_every_hit_and_shadow_is_the_brute_force_answer():
+    """20,000 rays from all over the box (inside solids too), then rays spawned from their hits
+    as the tracer spawns them (origin primitive, outward side; half of them into the solid they
+    leave): t, kind and index of every hit, and every shadow answer, are the oracle's."""
+    world = World(load_scene(random_doc()))
+    prims, stage = world.prims, world.hits
+    rng = np.random.default_rng(3)
+    o, d = random_rays(world, rng, 20_000)
+    n = len(o)
     none = np.full(n, -1)
-    a, b = walk.closest(o, d, none), kern.closest(o, d, none)
-    same_hits(a, b)
-    assert (a.kind != 0).mean() > 0.5  # most rays hit something: the comparison has teeth
-    assert {2, 3, 4, 5} <= set(a.kind.tolist())  # triangles, spheres, cones, polygons
+    want = hits_oracle.closest(prims, o, d, none)
+    same_hits(stage.closest(o, d, none), want, prims, o, d)
+    assert (want.kind != MISS).mean() > 0.5  # most rays hit something: the test has teeth
+    assert (want.kind == TRIANGLE).sum() > 1000  # and many hit triangles
+    assert {1, 2, 3, 4, 5} <= set(want.kind.tolist())  # every kind is hit
     dist = rng.uniform(0.0, 3.0, n)
-    np.testing.assert_array_equal(kern.occluded(o, d, dist, none), walk.occluded(o, d, dist, none))
-    # secondary rays: from each hit point, in a random direction, as shading.spawn offsets them
-    rows = np.flatnonzero(a.kind != 0)
-    s = world.surface(a, rows, o[rows], d[rows])
+    np.testing.assert_array_equal(stage.occluded(o, d, dist, none),
+                                  hits_oracle.occluded(prims, o, d, dist, none))  # fmt: skip
+    # secondary rays: from each hit point, in a random direction, offset as the tracer does
+    rows = np.flatnonzero(want.kind != MISS)
+    s = surfaces(prims, want, rows, o[rows], d[rows])
     nd = rng.normal(size=(rows.size, 3))
     nd /= np.linalg.norm(nd, axis=1)[:, None]
-    so, outward = shading.spawn(s.p, s.ng, nd, SPAWN_EPS)
-    same_hits(walk.closest(so, nd, s.prim, outward), kern.closest(so, nd, s.prim, outward))
+    so, outward = spawn(s.p, s.ng, nd)
+    assert 0.3 < outward.mean() < 0.7
+    same_hits(stage.closest(so, nd, s.prim, outward),
+              hits_oracle.closest(prims, so, nd, s.prim, outward), prims, so, nd)  # fmt: skip
     dist = rng.uniform(0.0, 3.0, rows.size)
-    np.testing.assert_array_equal(kern.occluded(so, nd, dist, s.prim, outward),
-                                  walk.occluded(so, nd, dist, s.prim, outward))  # fmt: skip
+    np.testing.assert_array_equal(
+        stage.occluded(so, nd, dist, s.prim, outward),
+        hits_oracle.occluded(prims, so, nd, dist, s.prim, outward),
+    )
 
 
-@needs_native
-@pytest.mark.skipif(not SPD.is_dir(), reason=f"no SPD scenes at {SPD}")
-@pytest.mark.parametrize("name", ["balls_s4", "mount_s6", "rings_s7", "teapot_s12", "tetra_s6",
-                                  "tree_s11"])  # fmt: skip
-def test_spd_images_are_bit_identical_under_both_hits_stages(name, monkeypatch):
-    """Six SPD scenes at 64x64, depth 5: the same bits. (gears_s4 is left out: its gears are
-    stacked face on face, and 2 of 65,536 pixels at 256x256 hit one of two coincident faces at
-    exactly the same t, where the two stages' tie rules differ.)"""
-    scene = load_scene(SPD / f"{name}.nff").with_image(width=64, height=64, spp=1, max_depth=5)
-    walk, kern = (render_image(build(scene, k, monkeypatch), 32) for k in ("numpy", "native"))
-    np.testing.assert_array_equal(kern, walk)
+@pytest.mark.parametrize("name", sorted(p.stem for p in SPD.glob("*.nff")))
+def test_spd_eye_rays_and_their_reflections_are_the_brute_force_answer(name):
+    """The ten SPD scenes of tests/data (spheres, cylinders, cones, concave polygons, triangle
+    meshes) at 32x32: the eye rays and the reflected rays from their hits, against the oracle.
+    gears stacks its gears face on face, so rays meet two coincident faces at the same t, which
+    both give to the lower index."""
+    scene = load_scene(SPD / f"{name}.nff").with_image(width=32, height=32, spp=1)
+    world = World(scene)
+    r, c = np.divmod(np.arange(32 * 32), 32)
+    d = world.camera.directions(r, c, np.full(r.size, 0.5), np.full(r.size, 0.5))
+    o = np.broadcast_to(world.camera.eye, d.shape).copy()
+    none = np.full(len(o), -1)
+    want = hits_oracle.closest(world.prims, o, d, none)
+    same_hits(world.hits.closest(o, d, none), want, world.prims, o, d)
+    rows = np.flatnonzero(want.kind != MISS)
+    assert rows.size > 50
+    s = surfaces(world.prims, want, rows, o[rows], d[rows])
+    nf = s.ns * np.where((s.ns * d[rows]).sum(axis=1) > 0.0, -1.0, 1.0)[:, None]
+    rd = shading.reflect(d[rows], nf)
+    so, outward = spawn(s.p, s.ng, rd)
+    want = hits_oracle.closest(world.prims, so, rd, s.prim, outward)
+    same_hits(world.hits.closest(so, rd, s.prim, outward), want, world.prims, so, rd)
 
 
-@needs_native
-def test_a_tie_between_coincident_polygons_goes_to_the_first_listed(monkeypatch):
+def test_a_tie_between_coincident_polygons_goes_to_the_first_listed():
     """Two identical non-convex polygons at the same place: every ray meets both at the same t.
     The kernel gives such a tie to the lower index, whatever order Embree visits them in, so
     the polygon listed first is seen, in either listing order."""
@@ -159,77 +186,20 @@ def test_a_tie_between_coincident_polygons_goes_to_the_first_listed(monkeypatch)
     red = {"type": "polygon", "material": "red", "vertices": notch}
     blue = {"type": "polygon", "material": "blue", "vertices": notch}
     for first, second in ((red, blue), (blue, red)):
-        world = build(one_scene([first, second], mats), "native", monkeypatch)
+        world = World(load_scene(one_scene([first, second], mats)))
         r, c = np.divmod(np.arange(41 * 31), 41)
         d = world.camera.directions(r, c, np.full(r.size, 0.5), np.full(r.size, 0.5))
         o = np.broadcast_to(world.camera.eye, d.shape).copy()
-        h = world.geometry.closest(o, d, np.full(len(o), -1))
+        h = world.hits.closest(o, d, np.full(len(o), -1))
         hit = h.kind == POLYGON
         assert hit.sum() > 100 and (h.idx[hit] == 0).all()
         rows = np.flatnonzero(hit)
-        mat = world.surface(h, rows, o[rows], d[rows]).mat
+        mat = surfaces(world.prims, h, rows, o[rows], d[rows]).mat
         assert set(world.materials.names[m] for m in mat) == {first["material"]}
 
 
-def test_the_kernel_is_chosen_by_rayfarm_kernel(monkeypatch):
-    """numpy always gives the hull walk; a value that is not a mode is refused by name."""
-    doc = one_scene([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m"}],
-                    {"m": {"color": [1, 1, 1]}})  # fmt: skip
-    assert type(build(doc, "numpy", monkeypatch).geometry) is Geometry
-    monkeypatch.setenv("RAYFARM_KERNEL", "fast")
-    with pytest.raises(ValueError, match="RAYFARM_KERNEL must be auto, native or numpy"):
-        World(load_scene(doc))
-
-
-def test_without_a_compiler_auto_falls_back_and_native_says_why(monkeypatch, tmp_path):
-    """A machine with no C compiler still renders (numpy walk) under auto, and says why the
-    kernel is missing; RAYFARM_KERNEL=native there is an error naming the compiler."""
-    monkeypatch.setenv("RAYFARM_NATIVE_CACHE", str(tmp_path))  # nothing cached
-    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setattr(native, "_tried", False)
-    monkeypatch.setattr(native, "_lib", None)
-    monkeypatch.setattr(native, "_reason", None)
-    with pytest.raises(RuntimeError, match="no-such-cc' was not found"):
-        native.build()
-    monkeypatch.setenv("RAYFARM_KERNEL", "auto")
-    doc = one_scene([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m"}],
-                    {"m": {"color": [1, 1, 1]}}, width=8, height=6)  # fmt: skip
-    world = World(load_scene(doc))
-    assert type(world.geometry) is Geometry
-    assert "no-such-cc" in native.unavailable_reason()
-    assert native.describe().startswith("numpy (native kernel unavailable: ")
-    assert np.isfinite(render_image(world)).all()
-    monkeypatch.setenv("RAYFARM_KERNEL", "native")
-    with pytest.raises(RuntimeError, match="RAYFARM_KERNEL=native, but the native kernel"):
-        World(load_scene(doc))
-
-
-def test_a_compiler_error_is_reported_with_its_message(monkeypatch, tmp_path):
-    """The compiler's own words reach the caller (here: a 'compiler' that rejects everything)."""
-    cc = tmp_path / "cc"
-    cc.write_text("#!/bin/sh\necho 'kernel.c:1: error: this compiler says no' >&2\nexit 1\n")
-    cc.chmod(0o755)
-    monkeypatch.setenv("RAYFARM_NATIVE_CACHE", str(tmp_path / "cache"))
-    with pytest.raises(RuntimeError, match="this compiler says no"):
-        native.build(compiler=str(cc))
-    assert not list((tmp_path / "cache").glob("*.so"))  # nothing half-written is cached
-
-
-@needs_native
-def test_a_prebuilt_kernel_needs_no_compiler(monkeypatch, tmp_path):
-    """The cache key is the source, the library and the flags, not the compiler: a cache built
-    elsewhere (the container image's build stage) serves a machine that has no compiler."""
-    monkeypatch.setenv("RAYFARM_NATIVE_CACHE", str(tmp_path))
-    built = native.build()
-    assert built.parent == tmp_path
-    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
-    assert native.build() == built
-
-
-@needs_native
-def test_the_fused_shading_is_the_numpy_shading(monkeypatch):
-    """NativeGeometry.shade (shading.local in C, shadow rays cast from C) against
+def test_the_fused_shading_is_the_numpy_shading():
+    """NativeHits.shade (shading.local in C, shadow rays cast from C) against
     shading.local_arrays on every first hit of 20,000 rays, three lights and materials with and
     without diffuse and specular terms: the same shadow-ray count and the same radiance, to the
     last bit except where pow differs (numpy's `**` is AVX-512 SVML on this CPU, libm's pow in C:
@@ -246,81 +216,115 @@ def test_the_fused_shading_is_the_numpy_shading(monkeypatch):
     }
     for i, obj in enumerate(doc["objects"]):
         obj["material"] = ("m", "shiny", "dark")[i % 3]
-    world = build(doc, "native", monkeypatch)
-    geo = world.geometry
+    world = World(load_scene(doc))
     rng = np.random.default_rng(5)
-    o = world.to_local(rng.uniform(-3, 3, (20_000, 3)))
-    d = rng.normal(size=(len(o), 3))
-    d /= np.linalg.norm(d, axis=1)[:, None]
-    h = geo.closest(o, d, np.full(len(o), -1))
+    o, d = random_rays(world, rng, 20_000)
+    h = world.hits.closest(o, d, np.full(len(o), -1))
     rows = np.flatnonzero(h.kind != 0)
-    s = world.surface(h, rows, o[rows], d[rows])
+    s = surfaces(world.prims, h, rows, o[rows], d[rows])
     dh = d[rows]
     nf = s.ns * np.where((s.ns * dh).sum(axis=1) > 0.0, -1.0, 1.0)[:, None]
     color = shading.surface_color(world, s.mat, s.p)
     fused_stats, array_stats = {"shadow": 0}, {"shadow": 0}
-    fused = geo.shade(world, s, nf, dh, color, fused_stats)
+    calls = []
+    kernel_shade = world.hits.shade
+    world.hits.shade = lambda *args: calls.append(len(args[1].p)) or kernel_shade(*args)
+    fused = shading.local(world, s, nf, dh, color, fused_stats)  # the kernel's fused path
+    assert calls == [len(rows)]
     arrays = shading.local_arrays(world, s, nf, dh, color, array_stats)
     assert fused_stats == array_stats and array_stats["shadow"] > 20_000
     np.testing.assert_allclose(fused, arrays, rtol=1e-15, atol=0)
     assert (fused == arrays).all(axis=1).mean() > 0.99  # measured: 99.9 %
-    # shading.local takes the fused path, except while rays are recorded (the arrays path
-    # exposes its shadow rays to the record)
-    np.testing.assert_array_equal(shading.local(world, s, nf, dh, color, {"shadow": 0}), fused)
-    geo.record = []  # while rays are recorded the arrays path runs (its rays are kept)
+    world.hits.record = []  # while rays are recorded the arrays path runs (its rays are kept)
     np.testing.assert_array_equal(shading.local(world, s, nf, dh, color, {"shadow": 0}), arrays)
-    assert any(kind == "occluded" for kind, *_ in geo.record)
+    assert calls == [len(rows)]
+    assert any(kind == "occluded" for kind, *_ in world.hits.record)
 
 
-@needs_native
 @pytest.mark.parametrize("distance", [3e3, 3e6, 1e8])
-def test_a_far_camera_sees_exactly_what_the_float64_test_sees(distance, monkeypatch):
+def test_a_far_camera_sees_exactly_what_the_float64_test_sees(distance):
     """A telephoto view of a sphere from `distance` scene half-sizes along a diagonal: the eye
     ray of every pixel hits the sphere exactly where the float64 test says it does. Embree sees
     the float32 ray, whose direction's rounding moves it sideways by ~3e-8 of the distance (0.1 of
     the sphere's radius at 3e6); the padded boxes and Embree's robust traversal still send every
-    grazing ray to the float64 test. (The numpy walk, whose float32 hull faces decide, misses
-    186 of 113,980 pixels at 3e6.)"""
+    grazing ray to the float64 test."""
     eye = [distance / math.sqrt(3.0)] * 3
     fov = 2.0 * math.degrees(math.atan(1.05 / distance))
     camera = {"eye": eye, "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": fov}
     doc = one_scene([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m"}],
                     {"m": {"color": [1, 1, 1]}}, camera=camera, width=400, height=400)  # fmt: skip
-    world = build(doc, "native", monkeypatch)
+    world = World(load_scene(doc))
     r, c = np.divmod(np.arange(400 * 400), 400)
     d = world.camera.directions(r, c, np.full(r.size, 0.5), np.full(r.size, 0.5))
     o = np.broadcast_to(world.camera.eye, d.shape).copy()
-    h = world.geometry.closest(o, d, np.full(len(o), -1))
-    g = world.geometry
-    t = sphere_geo.intersect(np.repeat(g.sph_center, len(o), 0), np.repeat(g.sph_radius, len(o)),
+    h = world.hits.closest(o, d, np.full(len(o), -1))
+    p = world.prims
+    t = sphere_geo.intersect(np.repeat(p.sph_center, len(o), 0), np.repeat(p.sph_radius, len(o)),
                              o, d)  # fmt: skip
     assert np.isfinite(t).sum() > 100_000
     np.testing.assert_array_equal(h.t, t)
 
 
-@needs_native
-def test_threads_loading_the_kernel_at_once_all_get_it(monkeypatch, tmp_path):
-    """The API builds Worlds in its worker threads. With nothing cached, the first load compiles
-    (about a second); every other thread asking meanwhile waits for it and gets the kernel,
-    rather than seeing "tried, not loaded" (None, or an error under RAYFARM_KERNEL=native)."""
-    import threading
+# -- a property: a ray spawned from any hit on any primitive never meets that surface again -----
+SHAPES = {
+    "sphere": lambda: {"type": "sphere", "center": [0.1, -0.2, 0.3], "radius": 1.0},
+    "cone": lambda: {
+        "type": "cone",
+        "base": [0, -1, 0.2],
+        "base_radius": 0.9,
+        "apex": [0.3, 1, 0],
+        "apex_radius": 0.3,
+    },  # fmt: skip
+    "cylinder": lambda: {
+        "type": "cone",
+        "base": [0, -1, 0],
+        "base_radius": 0.6,
+        "apex": [0, 1, 0],
+        "apex_radius": 0.6,
+    },  # fmt: skip
+    "polygon": lambda: {
+        "type": "polygon",
+        "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [0, 0, 0], [-1, 1, 0]],
+    },
+    "triangles": lambda: {
+        "type": "triangles",
+        "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.2]],
+        "faces": [[0, 1, 2]],
+    },  # fmt: skip
+}
+unit3 = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
+    lambda v: 0.05 < math.sqrt(sum(x * x for x in v))
+)
 
-    monkeypatch.setenv("RAYFARM_NATIVE_CACHE", str(tmp_path))  # nothing cached: a compile
-    monkeypatch.setenv("RAYFARM_KERNEL", "native")
-    monkeypatch.setattr(native, "_tried", False)
-    monkeypatch.setattr(native, "_lib", None)
-    monkeypatch.setattr(native, "_reason", None)
-    got: list = []
 
-    def ask() -> None:
-        try:
-            got.append(native.load() is not None)
-        except RuntimeError as exc:
-            got.append(exc)
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=st.sampled_from(sorted(SHAPES)), log_scale=st.integers(-4, 6),
+       shift=st.sampled_from([0.0, 1e5]), aim=unit3, out=unit3)  # fmt: skip
+def test_a_ray_spawned_from_a_hit_never_meets_its_own_surface_again(shape, log_scale, shift, aim,
+                                                                    out):  # fmt: skip
+    """For each primitive kind alone in a scene, scaled by 10^-4 .. 10^6 and moved 1e5 away: a
+    ray from outside toward the primitive's centre along `aim`, and from its hit a ray spawned
+    as the tracer does in direction `out`. Leaving by the outer side it meets nothing (every
+    primitive is convex seen from outside, or flat); leaving into a solid it meets the far side
+    strictly farther than the offset (never its own starting point: t > 1e-4 of the radius)."""
+    scale = 10.0**log_scale
+    from scenes import transformed
 
-    threads = [threading.Thread(target=ask) for _ in range(6)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(60)
-    assert got == [True] * 6
+    obj = {**SHAPES[shape](), "material": "m"}
+    doc = transformed(one_scene([obj], {"m": {}}), scale, (shift, shift, shift))
+    world = World(load_scene(doc))
+    a = np.array(aim) / np.linalg.norm(aim)
+    target = world.to_local(np.array([[shift, shift, shift]]) + 0.1 * scale * a)
+    o = target - 4.0 * a / 1.0  # normalised space: the scene is about 2 across
+    d = a[None, :]
+    h = world.hits.closest(o, d, np.array([-1]))
+    if h.kind[0] == MISS:
+        return  # aimed between a polygon's notch or past a triangle: nothing to spawn from
+    s = surfaces(world.prims, h, np.array([0]), o, d)
+    w = np.array(out, float)[None, :] / np.linalg.norm(out)
+    so, outward = spawn(s.p, s.ng, w)
+    h2 = world.hits.closest(so, w, s.prim, outward)
+    if outward[0] or shape in ("polygon", "triangles"):
+        assert h2.kind[0] == MISS, (h2.kind, h2.t)
+    else:
+        assert h2.kind[0] == MISS or h2.t[0] > 1e-4, (h2.kind, h2.t)

@@ -7,12 +7,11 @@ import pytest
 import reference_tracer
 
 from scenes import feature_scene, transformed
+from tracer.loading import load_scene
 from tracer.parallel import render_parallel
 from tracer.render import render_image, render_tile
-from tracer.scene import load_scene
-from tracer.world import SPAWN_EPS, World
-
-pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+from tracer.spawn import SPAWN_EPS
+from tracer.world import World
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +20,7 @@ def doc():
 
 
 @pytest.fixture(scope="module")
-def image(doc, kernel):
+def image(doc):
     return render_image(World(load_scene(doc)), tile_size=16)
 
 
@@ -29,7 +28,7 @@ def image(doc, kernel):
 def test_matches_float64_reference(doc, depth, monkeypatch):
     """Same spawn offset as ours (SPAWN_EPS of the half-size = SPAWN_EPS/2 of the full size): the
     only differences left are float32 output rounding (≤ 6e-8 relative) and Embree's float32
-    triangle/hull traversal, which is refined in float64. 1e-6 absolute covers that with margin."""
+    triangle traversal, which is refined in float64. 1e-6 absolute covers that with margin."""
     monkeypatch.setattr(reference_tracer, "OFFSET_REL", SPAWN_EPS / 2)
     doc = {**doc, "image": {**doc["image"], "max_depth": depth}}
     ref = reference_tracer.reference_render(doc)

@@ -19,11 +19,10 @@ from tracer.loaders.meshes import (
     obj_to_objects,
     parse_mtl,
 )
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import Material, load_scene
+from tracer.scene import Material
 from tracer.world import World
-
-pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
 
 
 def scene_doc(objects, materials, eye, look_at, width=64, height=48, fov=40.0, light=None):
@@ -309,7 +308,7 @@ def test_million_triangle_mesh_loads_and_renders(tmp_path, record_property):
     img = render_image(world, tile_size=16)
     t_render = time.perf_counter() - t0
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    assert world.geometry.n_exact == len(big.faces)
+    assert world.prims.n_triangles == len(big.faces)
     del world
 
     assert img.shape == (48, 64, 3) and np.isfinite(img).all()

@@ -17,8 +17,9 @@ import yaml
 from tracer.cli import cmd_convert
 from tracer.loaders.convert import nff_to_scene, scene_to_nff
 from tracer.loaders.nff import looks_like_nff, parse_nff
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import SceneError, load_scene
+from tracer.scene import SceneError
 from tracer.world import World
 
 # SPD's small sizes, one file per generator, vendored (public domain: tests/data/README.md)

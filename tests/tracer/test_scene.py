@@ -11,19 +11,10 @@ import pytest
 import trimesh
 import yaml
 
+from tracer.identity import canonical_json, mesh_files, scene_hash
 from tracer.loaders.meshes import load_mesh, object_arrays, transform_matrix, triangles_arrays
-from tracer.scene import (
-    Material,
-    Mesh,
-    MeshTransform,
-    Scene,
-    SceneError,
-    Sphere,
-    canonical_json,
-    load_scene,
-    mesh_files,
-    scene_hash,
-)
+from tracer.loading import load_scene
+from tracer.scene import Material, Mesh, MeshTransform, Scene, SceneError, Sphere
 
 MINIMAL = {
     "format": "rayfarm/scene@1",

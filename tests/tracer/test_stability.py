@@ -23,12 +23,12 @@ import reference_tracer
 import trimesh
 
 from scenes import one_scene, transformed
-from tracer.intersect import CONE, MISS, POLYGON, SPHERE, TRIANGLE
+from tracer.hits import CONE, MISS, POLYGON, SPHERE, TRIANGLE
+from tracer.loading import load_scene
 from tracer.render import render_image
-from tracer.scene import SceneError, load_scene
-from tracer.world import SPAWN_EPS, World
-
-pytestmark = pytest.mark.usefixtures("kernel")  # each test under both hits stages (conftest)
+from tracer.scene import SceneError
+from tracer.spawn import SPAWN_EPS
+from tracer.world import World
 
 SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
 ATOL = 1e-6  # tracer vs float64 oracle where both take the same decisions (module docstring)
@@ -105,7 +105,7 @@ def test_pixel_rays_exactly_tangent_to_a_sphere():
 def world_rays(world: World, o_w: np.ndarray, d_w: np.ndarray):
     """Closest hits of world-space rays (o, unit d) in the world's normalised space."""
     n = len(o_w)
-    return world.geometry.closest(world.to_local(o_w), d_w, np.full(n, -1))
+    return world.hits.closest(world.to_local(o_w), d_w, np.full(n, -1))
 
 
 @pytest.mark.parametrize(("scale", "shift"), [(1.0, 0.0), (1e-4, 0.0), (1e6, 0.0), (1e6, 1e5)])
@@ -347,13 +347,11 @@ def test_overlapping_coplanar_polygons_and_triangles_have_no_holes():
     assert in_quad.any() and in_poly.any() and (in_quad & in_poly).any()
 
 
-def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it(kernel):
-    """A non-convex polygon's Embree hull is its flat bounding rectangle; a ray that crosses it
-    and misses the polygon restarts a step (accel.RESTART) past it. A triangle quad 3e-7
-    (normalised) behind that plane, inside the step, is always behind the rectangle for Embree,
-    so the step jumps it unless the polygon's coplanar partners are tested: every ray aimed
-    at the quad outside the polygon must hit the quad (without the partners, some do not).
-    The native kernel has no hulls and no step: the same rays must hit the quad there too."""
+def test_a_surface_a_hair_behind_a_non_convex_polygons_plane_is_hit():
+    """A triangle quad 3e-7 (normalised) behind a non-convex polygon's plane (and a second,
+    overlapping coplanar polygon): every ray aimed at the quad outside the polygons must hit the
+    quad, and shadow segments through it are blocked. (The old numpy hull walk stepped past a
+    polygon's bounding rectangle and jumped such a quad unless it tested "coplanar partners".)"""
     quad = {"type": "triangles", "material": "red",
             "vertices": [[-1, 0, -1], [1, 0, -1], [1, 0, 1], [-1, 0, 1]],
             "faces": [[0, 2, 1], [0, 3, 2]]}  # fmt: skip
@@ -374,30 +372,23 @@ def test_a_ray_past_a_polygons_rectangle_still_meets_the_surface_just_behind_it(
         "faces": [[0, 1, 2]],
     }
     world = World(load_scene(coplanar_doc([quad, poly, other, above], {"red": RED, "blue": BLUE})))
-    geo = world.geometry
-    a = geo.n_analytic
-    if kernel == "numpy":
-        assert a == 2 and sorted(geo.flat_face.tolist()) == [0, 1]
-        assert sorted(geo.flat_nbr[geo.flat_start[0] : geo.flat_start[1]].tolist()) == [1, a, a + 1]
+    hits_stage = world.hits
     # rays straight down at points of the quad inside the rectangle but outside both polygons
     xz = np.array([[0.0, 0.4], [0.05, 0.6], [-0.05, 0.75], [0.02, 0.3]])
     target = np.column_stack([xz[:, 0], np.zeros(len(xz)), xz[:, 1]])
     o = world.to_local(target + [0.0, 1.0, 0.0])
     d = np.tile([0.0, -1.0, 0.0], (len(xz), 1))
     origin = np.full(len(xz), -1)
-    hits = geo.closest(o, d, origin)
+    hits = hits_stage.closest(o, d, origin)
     assert (hits.kind == TRIANGLE).all() and set(hits.idx.tolist()) <= {0, 1}
     np.testing.assert_allclose(world.to_world(o + hits.t[:, None] * d), target, atol=1e-9)
     past = np.full(len(xz), 2.0 / world.scale)  # shadow segments through the quad
-    assert geo.occluded(o, d, past, origin).all()
-    if kernel != "numpy":
-        return
-    geo.flat_nbr = geo.flat_nbr[:0]  # the walk without partners: the quad is jumped
-    assert (geo.closest(o, d, origin).kind != TRIANGLE).any()
-    assert not geo.occluded(o, d, past, origin).any()
+    assert hits_stage.occluded(o, d, past, origin).all()
+    short = np.full(len(xz), 0.5 / world.scale)  # segments ending above everything
+    assert not hits_stage.occluded(o, d, short, origin).any()
 
 
-def test_a_ray_past_one_polygons_rectangle_still_meets_a_coplanar_polygon_behind_it(kernel):
+def test_a_non_convex_polygon_a_hair_behind_another_is_hit():
     """The same with two non-convex polygons and no triangle (gears_s4 stacks its gears so):
     the second polygon, 3e-7 behind the first's plane, is its partner and is hit."""
     notch = [[-0.8, 0, -0.8], [0.8, 0, -0.8], [0.8, 0, 0.8], [0, 0, 0], [-0.8, 0, 0.8]]
@@ -407,13 +398,10 @@ def test_a_ray_past_one_polygons_rectangle_still_meets_a_coplanar_polygon_behind
     front = {"type": "polygon", "material": "blue",
              "vertices": [[x, lift, z] for x, _, z in notch]}  # fmt: skip
     world = World(load_scene(coplanar_doc([back, front], {"red": RED, "blue": BLUE})))
-    geo = world.geometry
-    if kernel == "numpy":
-        assert len(geo.flat_face) == 0 and geo.flat_nbr.tolist() == [1, 0]
     xz = np.array([[0.0, 0.5], [0.05, 0.6], [-0.05, 0.75]])  # in back, outside front
     o = world.to_local(np.column_stack([xz[:, 0], np.ones(len(xz)), xz[:, 1]]))
     d = np.tile([0.0, -1.0, 0.0], (len(xz), 1))
-    hits = geo.closest(o, d, np.full(len(xz), -1))
+    hits = world.hits.closest(o, d, np.full(len(xz), -1))
     assert (hits.kind == POLYGON).all() and (hits.idx == 0).all()
 
 
@@ -613,24 +601,3 @@ def test_no_acne_at_any_scale(contact_oracle, scale, shift):
     acne = np.count_nonzero(d > 1e-3) / d.size
     assert acne == 0.0, np.argwhere(d > 1e-3)[:8]
     assert np.count_nonzero(d > 1e-5) <= 2, np.argwhere(d > 1e-5)
-
-
-@pytest.mark.skipif(not SPD.is_dir(), reason=f"no SPD scenes at {SPD}")
-def test_the_image_does_not_depend_on_the_hulls(monkeypatch, kernel):
-    """Hulls only choose which primitives get the exact test, so tree_s11 (4,095 branches that
-    meet 4,095 spheres at their joints) renders the same with 6-, 8- and 12-sided cone hulls and
-    20- or 80-face sphere hulls. Where two hull faces lie within the walk's restart step, the
-    step jumped the second and the ray went on inside that hull untested: 3 of these 9,216
-    pixels changed with the cone hull before Geometry._recheck."""
-    from tracer.geometry import proxies
-
-    if kernel != "numpy":
-        pytest.skip("hulls are the numpy hits stage's (the native kernel has none)")
-    scene = load_scene(SPD / "tree_s11.nff").with_image(width=96, height=96, max_depth=5)
-    images = []
-    for sides, subdivisions in ((8, None), (6, 0), (12, 1)):
-        monkeypatch.setattr(proxies, "CONE_SIDES", sides)
-        monkeypatch.setattr(proxies, "SPHERE_SUBDIVISIONS", subdivisions)
-        images.append(render_image(World(scene), tile_size=32))
-    np.testing.assert_array_equal(images[1], images[0])
-    np.testing.assert_array_equal(images[2], images[0])

@@ -1,5 +1,6 @@
-"""Exact float64 ray/triangle intersection (Möller–Trumbore), for the few triangles tested
-outside Embree: those lying in a non-convex polygon's plane (see Geometry.coplanar)."""
+"""Exact float64 ray/triangle intersection (Möller–Trumbore): the reference for the triangles
+Embree traverses in float32 (the kernel keeps Embree's answer of which triangle, and refines its
+t in float64 on the triangle's plane); the tests' brute-force oracle uses it."""
 
 from __future__ import annotations
 
