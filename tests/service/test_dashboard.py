@@ -156,6 +156,7 @@ def assert_shows_final_image(page, api: httpx.Client, job: dict, tmp_path) -> No
 
 
 # -- tests ---------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_submit_from_the_page_and_watch_it_fill_in_to_done(
     page, api_server, api, workers, queue, tmp_path
 ):
@@ -238,6 +239,7 @@ def test_cancel_a_rendering_job_from_the_page(page, api_server, api, workers, qu
     )
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_shown_dead(page, api_server, workers, queue):
     """SIGKILL one of two workers: once its heartbeat key expires (3 × 0.3 s) the table shows it
     dead (not gone), the other alive."""
@@ -355,6 +357,7 @@ def test_the_grid_comes_from_the_tile_list_not_the_capped_event_replay(page, api
     assert dataset(page, "duplicates") == "0"
 
 
+@pytest.mark.slow
 def test_reconnects_after_the_api_restarts(page, api_server, api, workers, queue, tmp_path):
     """The API goes away mid-job: the page says reconnecting…, and when the API is back its
     streams resume where they were (Last-Event-ID), so every tile is counted exactly once and the
