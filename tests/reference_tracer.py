@@ -1,8 +1,8 @@
 """A slow, obviously-correct float64 reference tracer for scene-v1 (the test oracle).
 
-Written straight from docs/spec scene-v1 and the lecture's pseudo-code, one Python-level ray at a
-time. It deliberately imports nothing from the ``tracer`` package: tests compare the fast tracer
-against it on tiny images.
+Written straight from the scene-v1 contract (docs/scene-format.md) and the lecture's pseudo-code,
+one Python-level ray at a time. It deliberately imports nothing from the ``tracer`` package: tests
+compare the fast tracer against it on tiny images.
 
 Conventions (where the spec leaves room):
 

@@ -1,14 +1,14 @@
 """NFF ⇄ scene-v1: :func:`nff_to_scene`, :func:`scene_to_nff` and :func:`convert_file`.
 
-NFF → scene-v1 follows ``scenes/README.md`` (see :mod:`tracer.loaders.nff`). scene-v1 → NFF is the
-inverse of that mapping for what NFF can express: camera, resolution, background, point lights
-(colours written unless every light has the 1/sqrt(N) an uncoloured NFF light gets), materials as
-``f`` lines (ka = 0.1, kr = ks or no highlight, ior only for kt > 0, no checker), spheres, cones,
-polygons, triangles with normals as ``pp 3`` and triangles without as ``p 3``. Planes, meshes, the
-other material values, a non-white ambient and spp/max_depth/seed other than 1/5/0 raise a
-:class:`SceneError` naming the field, or with ``lossy=True`` are skipped (or approximated) with a
-warning each. Material names and unused materials are not kept (NFF has none): reading the NFF
-back names the materials ``m0, m1, ...`` in order of first use.
+NFF → scene-v1 follows docs/scene-format.md, "NFF files" (see :mod:`tracer.loaders.nff`). scene-v1
+→ NFF is the inverse of that mapping for what NFF can express: camera, resolution, background,
+point lights (colours written unless every light has the 1/sqrt(N) an uncoloured NFF light gets),
+materials as ``f`` lines (ka = 0.1, kr = ks or no highlight, ior only for kt > 0, no checker),
+spheres, cones, polygons, triangles with normals as ``pp 3`` and triangles without as ``p 3``.
+Planes, meshes, the other material values, a non-white ambient and spp/max_depth/seed other than
+1/5/0 raise a :class:`SceneError` naming the field, or with ``lossy=True`` are skipped (or
+approximated) with a warning each. Material names and unused materials are not kept (NFF has none):
+reading the NFF back names the materials ``m0, m1, ...`` in order of first use.
 
 For the SPD files, NFF → scene → NFF → scene gives the same document.
 """

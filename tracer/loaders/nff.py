@@ -1,6 +1,6 @@
 """NFF (Eric Haines' Neutral File Format, SPD's own format) → a scene-v1 document.
 
-The rules are rayfarm's (``scenes/README.md``):
+The rules are rayfarm's (docs/scene-format.md, "NFF files"):
 
 - the file is a stream of white-space separated tokens; ``#`` starts a comment that runs to the
   end of the line; an entity's numbers may be spread over lines or share one;

@@ -1,15 +1,15 @@
 /* The hits stage in C: one Embree 4 scene over exact triangles and the analytic primitives as
  * Embree user geometry, queried one ray at a time (rtcIntersect1 / rtcOccluded1) for whole
- * batches handed over from numpy. See tracer/native/__init__.py for how it is built and loaded,
- * and tracer/intersect.py for the numpy path it must agree with.
+ * batches handed over from numpy. setup.py builds it at install; tracer/native/__init__.py loads
+ * it; tracer/native/hits.py is its Python side (tracer/hits.py's interface).
  *
  * Exactness: the analytic primitives (spheres, open cones, non-convex polygons) are intersected
  * in float64 from the float64 ray, by the same formulas, in the same order of IEEE operations, as
  * tracer/geometry/{sphere,cone,polygon}.py (compiled with -ffp-contract=off: no fused multiply-
  * adds). Triangles are found by Embree in float32 and their t is refined in float64 on the
- * triangle's plane (as Geometry._refine), in an intersection filter, so every candidate competes
- * by its float64 t. Embree only needs the user primitives' boxes (computed and padded in Python)
- * to be conservative; nothing is stepped over, so the hull walk's blind spots do not exist here.
+ * triangle's plane, in an intersection filter, so every candidate competes by its float64 t.
+ * Embree only needs the user primitives' boxes (computed and padded in Python) to be
+ * conservative; nothing is stepped over. tests/hits_oracle.py is the brute-force reference.
  *
  * The declarations below are the parts of Embree 4's public C API this file uses, written out
  * because the embreex wheel ships libembree4 without its headers. They follow Embree 4.x's
@@ -283,7 +283,7 @@ static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not
 }
 
 /* A ray leaving a primitive's outer side cannot meet it again (each analytic primitive is convex
- * seen from outside, or flat): its own test is skipped, as the numpy walk's up-front list does. */
+ * seen from outside, or flat): its own test is skipped. */
 static inline int leaves(const Query *q, int kind, int64_t i) {
     return q->outward && q->origin == analytic_id(&q->w->t, kind, i);
 }
@@ -318,7 +318,7 @@ ANALYTIC_CALLBACKS(cone, CONE, cone_t)
 ANALYTIC_CALLBACKS(polygon, POLYGON, polygon_t)
 
 /* A triangle candidate (closest queries): its float64 t on the triangle's plane must beat the
- * best so far; Embree's float32 t is kept where the plane gives none (Geometry._refine). */
+ * best so far; Embree's float32 t is kept where the plane gives none. */
 static void triangle_filter(const RTCFilterFunctionNArguments *a) {
     if (!a->valid[0]) return;
     Query *q = (Query *)a->context;
