@@ -15,7 +15,6 @@ every other pixel must agree to ATOL.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,7 +29,6 @@ from tracer.scene import SceneError
 from tracer.spawn import SPAWN_EPS
 from tracer.world import World
 
-SPD = Path(__file__).resolve().parents[3] / "shared" / "scenes" / "spd" / "nff"
 ATOL = 1e-6  # tracer vs float64 oracle where both take the same decisions (module docstring)
 
 
