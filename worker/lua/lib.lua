@@ -5,7 +5,7 @@
 local GROUP = ARGV[1]
 local EVENTS_MAXLEN = ARGV[2]
 local WAKE_MAXLEN = tonumber(ARGV[3])
-local ARGS = {unpack(ARGV, 4)}
+local ARGS = {unpack(ARGV, 4)}  -- 4: after the three above (a fourth moves it)
 
 -- the consumer that holds the stream entry, or false (not pending, or no stream)
 local function owner(stream, id)
