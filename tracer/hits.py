@@ -1,9 +1,10 @@
 """The hits stage's interface: hit kinds, the primitive tables, `Hits`, and the two queries.
 
-In the manner of pbrt-v4's ``WavefrontAggregate``: the rest of the tracer sees only this. All
-arrays are float64 in the scene's normalised space (tracer/world.py). The one implementation is
-the compiled kernel (tracer/native/hits.py on tracer/native/kernel.c), which mirrors the float64
-reference formulas of tracer/geometry/*.py operation for operation.
+In the manner of pbrt-v4's ``WavefrontAggregate``: the depth loop sees only this. All arrays
+are float64 in the scene's normalised space (tracer/world.py). The one implementation is the
+compiled kernel (tracer/native/hits.py on tracer/native/kernel.c), which mirrors the float64
+reference formulas of tracer/geometry/*.py operation for operation; it also runs local shading
+fused with its shadow rays (NativeHits.shade, which tracer/shading.py calls).
 
 Primitive ids: a ray's ``origin`` names the surface it leaves so that the stage never reports
 that surface again on its outer side: spheres ``[0, S)``, cones ``[S, S + C)``, non-convex
@@ -100,6 +101,7 @@ class HitsStage(Protocol):
 
     prims: Primitives
     counters: Counters
+    record: list | None  # when a list, every query's rays are appended to it (benchmarks)
 
     def closest(
         self, o: np.ndarray, d: np.ndarray, origin: np.ndarray, outward: np.ndarray | None = None

@@ -15,7 +15,7 @@ import numpy as np
 
 from .camera import Camera
 from .geometry.polygon import Polygons, convex_mask, newell_normals
-from .hits import HitsStage, Primitives
+from .hits import Primitives
 from .loaders.meshes import object_arrays
 from .native.hits import NativeHits
 from .scene import Scene
@@ -95,7 +95,7 @@ class World:
             -1, 3
         )
         self.prims: Primitives = self._build_primitives()
-        self.hits: HitsStage = NativeHits(self.prims)
+        self.hits = NativeHits(self.prims)  # tracer/hits.py's HitsStage, and the fused shade
 
     # -- normalised space ---------------------------------------------------------------------
     def to_local(self, x: np.ndarray) -> np.ndarray:
