@@ -1,53 +1,50 @@
 """The Embree floor: rayfarm's logical rays replayed through one plain Embree scene, no shading.
 
-In this one process: build the World of the seeds workload, render it tile by tile (64x64), and
-after each tile render it again with `world.geometry.record = []` (untimed) and replay the
-recorded rays (the rays the tracer asked about) through a single embreex scene holding every
-triangle the numpy hull walk's World gives Embree: the exact triangles and all the hull faces
-(built with RAYFARM_KERNEL=numpy; the World that renders is whichever RAYFARM_KERNEL gives, the
-native kernel by default, which has no hull faces but traces the same rays). One Embree call per
-batch of logical rays, each ray once: `run(o, d, output=1)` for closest-hit rays, `run(o, d,
-dists=tmax, query="OCCLUDED")` for shadow rays. Only those calls are timed; the first render of
-each tile is timed separately in the same loop (neither the recording nor the replay is in it).
+In this one process: build the World of the seeds workload, render it tile by tile (64x64, timed),
+and after each tile render it again (untimed) with `world.hits.record = []`, which records every
+query's rays (the rays the tracer asked about; while recording, shading runs its numpy path, so
+the shadow rays the kernel's fused shading would cast from C are recorded too), then replay them
+through a single embreex triangle scene (`rtcore_scene.EmbreeScene` + `TriangleMesh`) built
+from `world.prims` by bench/hull_mesh.py: the exact triangles, an 80-face icosphere around each
+sphere, a 6-sided capped prism around each cone, a bounding rectangle for each non-convex
+polygon. One Embree call per batch of logical rays, each ray once: `run(o, d, output=1)` for
+closest-hit rays, `run(o, d, dists=tmax, query="OCCLUDED")` for shadow rays. Only those calls
+are timed; the first render of each tile is timed separately in the same loop (neither the
+recording nor the replay is in it).
 
     python bench/floor.py                  # 640x512, spp 10 (a quarter of the workload's pixels)
     python bench/floor.py --full           # 1280x1024, spp 10 (the workload itself)
     python bench/floor.py --width 320 --height 256 --spp 2
 
-The floor is what a renderer built on this Embree binding would pay for intersection alone, with
-perfect culling (no hull restarts, no exact analytic tests, no shading, no numpy bookkeeping). It
-is not a tight bound: closest-hit rays ask for the first *triangle*, hull faces included, which is
-roughly what a hull-based tracer must find first; analytic planes are not in it (they cost rayfarm
-a few numpy operations per ray and are not Embree's work).
-
-Arrays: tracer/accel.py's EmbreeMesh hands its vertices and faces to embreex and keeps no
-reference, so while the World is built this module swaps in a subclass that keeps them
-(`vertices` float32 (n, 3), `faces` int32 (m, 3)); if EmbreeMesh ever keeps them itself under those
-names, they are used as they are.
+The floor is what a renderer built on this Embree binding would pay for intersection alone,
+with its analytic primitives as triangle hulls and perfect culling: no exact analytic tests, no
+shading, no numpy bookkeeping. It is a cost yardstick, not a tight bound nor a correct
+renderer: a closest-hit ray asks for the first *triangle*, hull faces included, which is
+roughly what a hull-based tracer must find first; the compiled kernel the tracer runs has no
+hulls (its spheres, cones and polygons are Embree user geometry, tested exactly in float64), so
+it does different work for the same rays. Analytic planes are not in the floor scene (the
+kernel tests them in C before Embree).
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import copy
-import os
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
+from hull_mesh import floor_mesh
 
-from tracer import accel
-from tracer import world as world_mod
 from tracer.loading import load_scene
 from tracer.render import render_tile
 from tracer.tiles import tile_grid
 from tracer.whitted import new_stats
+from tracer.world import World
 
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
@@ -56,152 +53,44 @@ RESULTS = BENCH / "results"
 TILE = 64
 DEFAULT_SIZE = (640, 512, 10)
 FULL_SIZE = (1280, 1024, 10)
+F32_MAX = float(np.finfo(np.float32).max)
 
 
-# --- the World, keeping Embree's input arrays ----------------------------------------------------
-class _KeepingMesh(accel.EmbreeMesh):
-    """EmbreeMesh that also keeps the float32 vertices and int32 faces it gave Embree."""
-
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
-        super().__init__(vertices, faces)
-        self.vertices = np.ascontiguousarray(vertices, dtype=np.float32)
-        self.faces = np.ascontiguousarray(faces, dtype=np.int32)
-
-
-@contextlib.contextmanager
-def keeping_meshes() -> Iterator[None]:
-    """While active, Worlds are built with meshes that keep their arrays (see module docstring)."""
-    saved = world_mod.EmbreeMesh
-    world_mod.EmbreeMesh = _KeepingMesh
-    try:
-        yield
-    finally:
-        world_mod.EmbreeMesh = saved
-
-
-@contextlib.contextmanager
-def kernel_env(kernel: str | None) -> Iterator[None]:
-    """While active, RAYFARM_KERNEL is `kernel` (the hits stage Worlds get; None: untouched)."""
-    saved = os.environ.get("RAYFARM_KERNEL")
-    if kernel is not None:
-        os.environ["RAYFARM_KERNEL"] = kernel
-    try:
-        yield
-    finally:
-        if kernel is not None and saved is None:
-            os.environ.pop("RAYFARM_KERNEL", None)
-        elif kernel is not None:
-            os.environ["RAYFARM_KERNEL"] = saved
-
-
-def build_world(scene: Any, kernel: str | None = None) -> tuple[world_mod.World, float]:
-    """World(scene) with meshes that keep their arrays, and the seconds it took; `kernel` sets
-    RAYFARM_KERNEL for the build (None: as the environment has it)."""
-    with keeping_meshes(), kernel_env(kernel):
-        t0 = time.perf_counter()
-        world = world_mod.World(scene)
-        return world, time.perf_counter() - t0
-
-
-def world_meshes(world: world_mod.World) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """(name, float32 vertices, int32 faces) of every Embree mesh of the World.
-
-    Either layout of tracer/intersect.py's Geometry: one mesh `embree` (exact triangles, then hull
-    faces), or two, `exact` and `hulls.mesh`.
-    """
-    geo = world.geometry
-    if hasattr(geo, "embree"):
-        found = [("exact+hulls", geo.embree)]
-    else:
-        hulls = getattr(geo, "hulls", None)
-        found = [("exact", geo.exact), ("hulls", hulls.mesh if hulls is not None else None)]
-    out = []
-    for name, mesh in found:
-        if mesh is None:
-            continue
-        v, f = getattr(mesh, "vertices", None), getattr(mesh, "faces", None)
-        if v is None or f is None:
-            raise RuntimeError(
-                f"the World's {name} EmbreeMesh keeps no vertices/faces: build it with build_world"
-            )
-        out.append((name, np.asarray(v, np.float32), np.asarray(f, np.int32)))
-    return out
-
-
-def floor_scene(world: world_mod.World) -> tuple[Any, Any, dict[str, int]]:
-    """One plain embreex scene with every triangle of the World's Embree scenes, its mesh (keep a
-    reference while the scene is used) and the face counts."""
-    parts = world_meshes(world)
-    counts = {name: len(f) for name, _, f in parts}
+def floor_scene(world: World) -> tuple[Any, Any, dict[str, int]]:
+    """One plain embreex scene of the World's exact triangles and its primitives' hulls, its
+    mesh (keep a reference while the scene is used) and the face count of each part."""
+    verts, faces, counts = floor_mesh(world.prims)
     scene = rtcore_scene.EmbreeScene()
-    mesh = None
-    if parts:
-        verts = np.ascontiguousarray(np.concatenate([v for _, v, _ in parts]), dtype=np.float32)
-        offsets = np.cumsum([0] + [len(v) for _, v, _ in parts[:-1]])
-        faces = np.concatenate([f + off for (_, _, f), off in zip(parts, offsets, strict=True)])
-        mesh = TriangleMesh(scene, verts, np.ascontiguousarray(faces, np.int32))
+    mesh = TriangleMesh(scene, verts, faces) if len(faces) else None
     return scene, mesh, counts
-
-
-def count_upfront(geo: Any) -> list[int]:
-    """Count the (ray, primitive) pairs the tracer tests up front (hulls that may hold a ray's
-    origin) by wrapping this Geometry instance's `_upfront`; returns a one-element list that
-    accumulates. Left alone (stays [0]) if the Geometry has no such method."""
-    total = [0]
-    inner = getattr(geo, "_upfront", None)
-    if inner is None:
-        return total
-
-    def counted(*args: Any, **kw: Any) -> Any:
-        rows, prims = inner(*args, **kw)
-        total[0] += len(rows)
-        return rows, prims
-
-    geo._upfront = counted
-    return total
-
-
-def neighbour_stats(geo: Any) -> tuple[float, int] | None:
-    """(mean, max) hull neighbours per sphere (itself included), from the Geometry's CSR."""
-    start = getattr(geo, "nbr_start", None)
-    if start is None and getattr(geo, "hulls", None) is not None:
-        start = geo.hulls.nbr_start
-    if start is None or geo.n_spheres == 0:
-        return None
-    cnt = np.diff(np.asarray(start))[: geo.n_spheres]
-    if cnt.size == 0:  # no neighbour lists (the native kernel)
-        return None
-    return float(cnt.mean()), int(cnt.max())
 
 
 # --- the measurement ----------------------------------------------------------------------------
 def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
     """Render a loaded tracer Scene tile by tile, replaying each tile's rays; the numbers."""
-    # the floor scene: the numpy walk's Embree mesh (exact triangles and hull faces), whichever
-    # hits stage renders (the native kernel has no hull faces to give it)
-    hull_world, _ = build_world(scene, "numpy")
-    floor, _mesh, faces = floor_scene(hull_world)
-    del hull_world
-    world, build_s = build_world(scene)
-    geo = world.geometry
-    geo.counters.__init__()
-    upfront = count_upfront(geo)
+    t0 = time.perf_counter()
+    world = World(scene)
+    build_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    floor, _mesh, faces = floor_scene(world)
+    floor_build_s = time.perf_counter() - t0
+    hits = world.hits
+    hits.counters.__init__()
     stats = new_stats()
     render_s = floor_s = closest_s = occluded_s = 0.0
     n_closest = n_occluded = closest_hits = occluded_hits = 0
-    f32_max = accel.F32_MAX
     try:
         for rect in tile_grid(world.width, world.height, tile):
             t0 = time.perf_counter()
             render_tile(world, rect, stats)
             render_s += time.perf_counter() - t0
             # the same tile again, untimed, recording its rays (recording copies every batch,
-            # and the native kernel's fused shading needs the unfused path to expose them)
-            counted = copy.copy(geo.counters)
-            geo.record = []
+            # and shading takes its numpy path to expose the shadow rays); its counters dropped
+            counted = copy.copy(hits.counters)
+            hits.record = []
             render_tile(world, rect, new_stats())
-            geo.counters = counted
-            for kind, o, d, tmax in geo.record:
+            hits.counters = counted
+            for kind, o, d, tmax in hits.record:
                 if len(o) == 0:
                     continue
                 if kind == "closest":
@@ -212,7 +101,7 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
                     n_closest += len(o)
                     closest_hits += int(np.count_nonzero(res["primID"] >= 0))
                 else:
-                    tm = np.minimum(tmax, f32_max).astype(np.float32)
+                    tm = np.minimum(tmax, F32_MAX).astype(np.float32)
                     t0 = time.perf_counter()
                     res = floor.run(o, d, dists=tm, query="OCCLUDED")
                     dt = time.perf_counter() - t0
@@ -220,10 +109,10 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
                     n_occluded += len(o)
                     occluded_hits += int(np.count_nonzero(res >= 0))
                 floor_s += dt
-            geo.record = None  # the next tile's timed render records nothing
+            hits.record = None  # the next tile's timed render records nothing
     finally:
-        geo.record = None
-    c = geo.counters
+        hits.record = None
+    c = hits.counters
     logical = n_closest + n_occluded
     return {
         "width": world.width,
@@ -233,6 +122,7 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
         "tile": tile,
         "faces": faces,
         "build_s": build_s,
+        "floor_build_s": floor_build_s,
         "rays_closest": n_closest,
         "rays_occluded": n_occluded,
         "rays_total": logical,
@@ -246,13 +136,10 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
         "ratio": render_s / floor_s if floor_s > 0 else None,
         "embree_s": c.embree_s,
         "embree_rays": c.embree_rays,
-        "hull_tests": c.hull_tests,
-        "upfront_pairs": upfront[0],
-        "neighbours_mean_max": neighbour_stats(geo),
-        "hull_step_limit": c.hull_step_limit,
-        "outside_embree_share": 1.0 - c.embree_s / render_s if render_s > 0 else None,
+        "prim_tests": c.prim_tests,
+        "outside_kernel_share": 1.0 - c.embree_s / render_s if render_s > 0 else None,
         "tracer_stats": stats,
-        "kernel": type(geo).__name__,
+        "hits_stage": type(hits).__name__,
     }
 
 
@@ -276,10 +163,8 @@ def print_floor(r: dict[str, Any]) -> None:
         f"\nEmbree floor: seeds workload at {r['width']}x{r['height']}, spp {r['spp']}, "
         f"depth {r['max_depth']}, one process, {r['tile']}x{r['tile']} tiles"
     )
-    print(
-        f"  floor scene: {faces} triangles; World build {r['build_s']:.2f} s "
-        f"({r.get('kernel', 'Geometry')})"
-    )
+    print(f"  floor scene: {faces} triangles, built in {r['floor_build_s']:.2f} s")
+    print(f"  World build {r['build_s']:.2f} s (hits stage: {r['hits_stage']})")
     rows = [
         ("logical rays, closest", f"{r['rays_closest']:,}"),
         ("logical rays, occluded", f"{r['rays_occluded']:,}"),
@@ -292,18 +177,15 @@ def print_floor(r: dict[str, Any]) -> None:
         ("rayfarm render, 1 process (s)", f"{r['render_s']:.2f}"),
         ("  rayfarm Mrays/s", f"{r['rays_total'] / r['render_s'] / 1e6:.2f}"),
         ("ratio rayfarm / floor (target <= 3)", f"{r['ratio']:.2f}"),
-        ("tracer embree_s (s; native: the kernel's calls)", f"{r['embree_s']:.2f}"),
-        ("tracer embree_rays", f"{r['embree_rays']:,}"),
+        ("kernel's own time, hits + fused shading (s)", f"{r['embree_s']:.2f}"),
+        ("  kernel / floor", f"{r['embree_s'] / r['floor_s']:.2f}"),
+        ("kernel rays (embree_rays)", f"{r['embree_rays']:,}"),
         ("  embree_rays / logical ray", f"{r['embree_rays'] / r['rays_total']:.2f}"),
-        ("  tracer embree_s / floor", f"{r['embree_s'] / r['floor_s']:.2f}"),
-        ("hull_tests / logical ray", f"{r['hull_tests'] / r['rays_total']:.2f}"),
-        ("  up-front (ray, hull) pairs / ray", f"{r['upfront_pairs'] / r['rays_total']:.2f}"),
-        ("share outside Embree, 1 - embree_s/render_s", f"{r['outside_embree_share']:.1%}"),
+        ("exact primitive tests / logical ray", f"{r['prim_tests'] / r['rays_total']:.2f}"),
+        ("share outside the kernel, 1 - kernel/render", f"{r['outside_kernel_share']:.1%}"),
     ]
     for name, val in rows:
         print(f"  {name:46}{val:>16}")
-    if r["hull_step_limit"]:
-        print(f"  warning: {r['hull_step_limit']} rays hit MAX_HULL_STEPS")
 
 
 def main(argv: list[str] | None = None) -> int:

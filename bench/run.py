@@ -9,11 +9,10 @@ process run, one after the other, with every core; the table gives their ratio.
     python bench/run.py --skip-povray
     python bench/run.py --preview                        # also bench/results/seeds_pov_small.png
     python bench/run.py --floor-full                     # Embree floor at the full size too
-    python bench/run.py --hulls                          # also the hull-options tables
 
-After the side-by-side table come the Embree floor (bench/floor.py: rayfarm's own rays replayed
-through Embree alone, in this process, by default at half the width and height) and, with
---hulls, the hull-options tables (bench/hulls.py). docs/benchmarks.md has measured tables.
+After the side-by-side table comes the Embree floor (bench/floor.py: rayfarm's own rays replayed
+through Embree alone, in this process, by default at half the width and height).
+docs/benchmarks.md has measured tables.
 
 Memory, both polled from /proc every 0.2 s (see bench/measure.py): "peak RSS tree" is the largest
 sum of VmRSS over the child and all its descendants (shared pages counted in each process, spikes
@@ -215,7 +214,6 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="Embree floor at the workload's size (default: half its width and height)",
     )
-    ap.add_argument("--hulls", action="store_true", help="also the hull-options tables (~2 min)")
     ap.add_argument("--work-dir", type=Path, default=ROOT / "out" / "bench")
     ap.add_argument("--json", type=Path, default=RESULTS / "seeds.json")
     args = ap.parse_args(argv)
@@ -269,11 +267,6 @@ def main(argv: list[str] | None = None) -> int:
         div = 1 if args.floor_full else 2
         fw, fh = max(args.width // div, 1), max(args.height // div, 1)
         res["embree_floor"] = embree_floor(scene, fw, fh, args.spp)
-    if args.hulls:
-        from hulls import print_hulls, run_hulls
-
-        print("hull options ...", flush=True)
-        res["hulls"] = run_hulls()
 
     print_table(res)
     floor = res.get("embree_floor")
@@ -283,8 +276,6 @@ def main(argv: list[str] | None = None) -> int:
         print_floor(floor)
     elif floor:
         print(f"\nEmbree floor: {floor['error']}")
-    if res.get("hulls"):
-        print_hulls(res["hulls"])
     save_results(args.json, res)
     return 0
 

@@ -5,8 +5,9 @@ teapot_s12, tetra_s6, tree_s11), 512x512, one ray per pixel, depth 5, every core
 one after the other in this one run:
 
 1. **load, build** (this process, one core): ``load_scene(X.nff)`` (NFF → validated scene-v1),
-   then ``World(scene)`` (arrays, hulls, neighbour tables, the Embree BVH). Every worker of a
-   parallel render repeats the build for itself, in parallel with the others.
+   then ``World(scene)`` (the primitive tables in normalised space, the compiled kernel's
+   Embree scene and its BVH). Every worker of a parallel render repeats the build for itself,
+   in parallel with the others.
 2. **rayfarm** (a subprocess, timed from spawn to exit = what a user waits for):
    ``rayfarm render X.nff -o X.exr --width 512 --height 512 --spp 1 --max-depth 5 --workers N``.
    From its EXR metadata (``rayfarm:*``): ``render_seconds`` = the wall time of
@@ -61,7 +62,11 @@ from run import cores, rayfarm_exe, read_rayfarm_stats
 BENCH = Path(__file__).resolve().parent
 ROOT = BENCH.parent
 RESULTS = BENCH / "results"
-SPD_DIR = ROOT.parent / "shared" / "scenes" / "spd"
+SPD_DIR = ROOT.parent / "shared" / "scenes" / "spd"  # beside the checkout: nff/, pov/, reference/
+MISSING_SPD = (
+    "the full-size SPD scenes are not in the repository (tests/data/spd has small sizes only): "
+    f"point --spd-dir at a folder with SPD 3.14's nff/, pov/ and reference/ (default {SPD_DIR})"
+)
 SCENES = ("balls_s4", "gears_s4", "mount_s6", "rings_s7", "teapot_s12", "tetra_s6", "tree_s11")
 KINDS = ("eye", "shadow", "reflected", "refracted")
 
@@ -402,10 +407,19 @@ def main(argv: list[str] | None = None) -> int:
         "not only created)",
     )
     ap.add_argument("--skip-povray", action="store_true")
-    ap.add_argument("--spd-dir", type=Path, default=SPD_DIR)
+    ap.add_argument(
+        "--spd-dir",
+        type=Path,
+        default=SPD_DIR,
+        help=f"SPD 3.14's folder with nff/, pov/ and reference/ (default {SPD_DIR})",
+    )
     ap.add_argument("--work-dir", type=Path, default=ROOT / "out" / "bench" / "spd")
     ap.add_argument("--json", type=Path, default=RESULTS / "spd.json")
     args = ap.parse_args(argv)
+    missing = [n for n in args.scenes if not (args.spd_dir / "nff" / f"{n}.nff").is_file()]
+    if missing:
+        print(f"no {', '.join(missing)} in {args.spd_dir / 'nff'}: {MISSING_SPD}", file=sys.stderr)
+        return 2
 
     work: Path = args.work_dir
     work.mkdir(parents=True, exist_ok=True)
@@ -448,9 +462,6 @@ def main(argv: list[str] | None = None) -> int:
         print("POV-Ray: not installed and apt-get could not install it; rayfarm only")
     for name in args.scenes:
         nff = args.spd_dir / "nff" / f"{name}.nff"
-        if not nff.is_file():
-            print(f"{name}: no {nff}", file=sys.stderr)
-            return 2
         row: dict[str, Any] = {}
         print(f"{name}: load + build ...", flush=True)
         row["load_build"] = load_and_build(nff, args.size, args.depth)

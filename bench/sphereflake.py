@@ -4,7 +4,7 @@ A sphere of radius 1/2 at the origin; every sphere has 9 children of 1/3 its rad
 in the 9 directions of SPD's `objset` (3 rings of 3, rotated so that the child's own +Z is the
 direction from its parent), down to `depth` levels: depth 3 gives 820 spheres, depth 4 the 7,381 of
 SPD's balls_s4.nff. The sphere list is the same, in the same (depth-first) order, as SPD's balls.c
-(checked against the NFF file by `check_nff`; the NFF prints 6 significant digits).
+(checked against SPD's balls_s<depth>.nff by `check_nff`; the NFF prints 6 significant digits).
 
 Scene: SPD's camera (from 2.1 1.3 1.7, at the origin, +Z up, 45 degrees, square image), its three
 lights (NFF leaves the scaling to the renderer: intensity 1/sqrt(3) each), its sky-blue background
@@ -13,7 +13,12 @@ and colours. What differs from SPD: the floor is an infinite checker plane at z 
 Phong terms (kd 0.5, ks 0.5, exponent 3.0827 as in the NFF file); recursion depth 3 as in the
 seeds workload.
 
-    python bench/sphereflake.py out/bench/balls4.json --depth 4
+    python bench/sphereflake.py out/bench/balls4.json --depth 4   # compared with balls_s4.nff
+    python bench/sphereflake.py out.json --spd-dir DIR            # SPD's folder (nff/ inside)
+    python bench/sphereflake.py out.json --no-check               # no NFF to compare with
+
+The full-size SPD scenes are not in the repository: they live in ../shared/scenes/spd/nff
+beside the checkout (bench/spd.py's SPD_DIR), or wherever --spd-dir points.
 """
 
 from __future__ import annotations
@@ -26,7 +31,15 @@ from typing import Any
 
 import numpy as np
 
-NFF = Path("/work/shared/scenes/spd/nff/balls_s4.nff")
+
+def balls_nff(depth: int, spd_dir: Path | None = None) -> Path:
+    """SPD's NFF of the sphereflake of this depth (balls_s<depth>.nff) in spd_dir/nff (default:
+    bench/spd.py's SPD_DIR)."""
+    if spd_dir is None:
+        from spd import SPD_DIR
+
+        spd_dir = SPD_DIR
+    return Path(spd_dir) / "nff" / f"balls_s{depth}.nff"
 
 
 def _rotation(axis: Any, angle: float) -> np.ndarray:
@@ -75,11 +88,17 @@ def sphereflake(depth: int) -> np.ndarray:
     return np.array(out)
 
 
-def check_nff(depth: int = 4, path: Path = NFF) -> float | None:
+def check_nff(depth: int = 4, path: Path | None = None) -> float | None:
     """Max abs difference between sphereflake(depth) and the spheres of an SPD NFF file (in
-    order); None if the file is missing or holds another number of spheres."""
+    order; default: balls_nff(depth)); None if the file holds another number of spheres.
+    A missing file is a FileNotFoundError naming --spd-dir."""
+    path = balls_nff(depth) if path is None else path
     if not path.is_file():
-        return None
+        raise FileNotFoundError(
+            f"no {path}: SPD's full-size scenes are not in the repository; point --spd-dir at "
+            "a folder holding SPD 3.14's nff/ (default ../shared/scenes/spd beside the "
+            "checkout), or pass --no-check"
+        )
     rows = [ln.split()[1:] for ln in path.read_text().splitlines() if ln.startswith("s ")]
     ref = np.array(rows, dtype=np.float64)
     ours = sphereflake(depth)
@@ -165,8 +184,15 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("out", type=Path, nargs="?", default=Path("out/bench/sphereflake.json"))
     ap.add_argument("--depth", type=int, default=4)
+    ap.add_argument("--spd-dir", type=Path, default=None, help="SPD's folder (nff/ inside)")
+    ap.add_argument("--no-check", action="store_true", help="do not compare with SPD's NFF")
     args = ap.parse_args()
     print(write_scene(args.out, depth=args.depth))
-    diff = check_nff()
-    print(f"max |ours - {NFF.name}| = {diff}" if diff is not None else f"{NFF} not compared")
+    if not args.no_check:
+        nff = balls_nff(args.depth, args.spd_dir)
+        try:
+            diff = check_nff(args.depth, nff)
+        except FileNotFoundError as err:
+            sys.exit(f"error: {err}")
+        print(f"max |ours - {nff.name}| = {diff}" if diff is not None else f"{nff}: other count")
     sys.exit(0)
