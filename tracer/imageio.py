@@ -45,7 +45,7 @@ def linear_to_srgb8(rgb: np.ndarray) -> np.ndarray:
     """Clamp to [0, 1], sRGB-encode, round to 8 bits; NaN gives 0.
 
     float32 input (every image here) goes through exact tables instead of np.power: 1280x1024
-    in ~30 ms instead of ~260 ms, the same codes (tests/test_images.py checks them)."""
+    in ~30 ms instead of ~260 ms, the same codes (tests/tracer/test_images.py checks them)."""
     global _SRGB8
     rgb = np.asarray(rgb)
     if rgb.dtype != np.float32:
