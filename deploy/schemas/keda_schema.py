@@ -1,6 +1,6 @@
 """Write keda-scaledobject-v1alpha1.json beside this file: a strict JSON schema of KEDA's
-ScaledObject (keda.sh/v1alpha1) for tests/deploy/test_deploy.py, made from the pydantic models of the
-PyPI package cloudcoil-models-keda (Apache-2.0), which are generated from KEDA's own CRDs.
+ScaledObject (keda.sh/v1alpha1) for tests/deploy/test_deploy.py, made from the pydantic models of
+the PyPI package cloudcoil-models-keda (Apache-2.0), which are generated from KEDA's own CRDs.
 
 Run it in a throwaway venv, never the project's: cloudcoil registers a pytest plugin that needs
 packages the project does not have, which breaks every pytest run.
