@@ -13,6 +13,8 @@ import threading
 import time
 from pathlib import Path
 
+from worker.queue import FINISHED, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES
+
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 
 
@@ -27,7 +29,7 @@ def add_commands(sub) -> None:
     up.add_argument("-o", "--output", help="with --submit: download the image here when done")
     up.add_argument("--exit-when-done", action="store_true",
                     help="with --submit: stop the farm once the job is finished")  # fmt: skip
-    up.add_argument("--lease-ms", type=int, default=30_000)
+    up.add_argument("--lease-ms", type=int, default=LEASE_MS)
 
     serve = sub.add_parser("serve", help="the API, dashboard and assembler, against REDIS_URL")
     serve.add_argument("--port", type=int, default=8000)
@@ -35,10 +37,12 @@ def add_commands(sub) -> None:
 
     w = sub.add_parser("worker", help="one worker against REDIS_URL")
     w.add_argument("--name", help="consumer name (default host-pid)")
-    w.add_argument("--lease-ms", type=int, default=int(os.environ.get("RAYFARM_LEASE_MS", 30000)))
+    w.add_argument(
+        "--lease-ms", type=int, default=int(os.environ.get("RAYFARM_LEASE_MS", LEASE_MS))
+    )
     w.add_argument("--heartbeat-s", type=float,
-                   default=float(os.environ.get("RAYFARM_HEARTBEAT_S", 2.0)))  # fmt: skip
-    w.add_argument("--max-deliveries", type=int, default=5)
+                   default=float(os.environ.get("RAYFARM_HEARTBEAT_S", HEARTBEAT_S)))  # fmt: skip
+    w.add_argument("--max-deliveries", type=int, default=MAX_DELIVERIES)
 
     b = sub.add_parser("bench", help="benchmarks from the source tree (bench/)")
     b.add_argument("which", choices=["accuracy"], help="accuracy: error against time, charted")
@@ -277,7 +281,7 @@ def _wait(api: str, job: dict) -> dict:
         while True:
             job = httpx.get(f"{api}/jobs/{job['id']}", timeout=30).json()
             bar.update(job["tiles_done"] - bar.n)
-            if job["status"] in ("done", "failed", "cancelled"):
+            if job["status"] in FINISHED:
                 return job
             time.sleep(0.3)
 

@@ -10,6 +10,8 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field
 
 MiB = 1024 * 1024
+MAX_TILE = 1024  # the largest tile edge a job may ask for
+PRIORITY = (-1000, 1000)  # a job's priority range (higher first)
 
 # environment variable → Settings field
 ENV = {
@@ -33,7 +35,7 @@ class Settings(BaseModel):
     max_upload_bytes: int = Field(64 * MiB, ge=1)  # a request body larger than this is a 413
     max_unpacked_bytes: int = Field(256 * MiB, ge=1)  # total bytes unpacked from one zip
     max_zip_entries: int = Field(1000, ge=1)
-    default_tile: int = Field(64, ge=1, le=1024)
+    default_tile: int = Field(64, ge=1, le=MAX_TILE)
     assembler: bool = True  # run the assembler thread in this process
     assemble_interval_s: float = Field(0.25, gt=0)  # assembler's longest wait (wake-ups end it)
     reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import PurePosixPath
 
 from .errors import ApiError, error_at
+from .settings import MAX_TILE, PRIORITY
 
 DOC_SUFFIXES = (".json", ".yaml", ".yml", ".nff")
 ZIP_SUFFIXES = (".zip",)
@@ -314,12 +315,12 @@ def _int_field(value: int | str | None, loc: str, lo: int, hi: int, default: int
 
 
 def parse_options(fields: Mapping[str, int | str | None], default_tile: int) -> JobOptions:
-    """tile_size (1..1024), priority (-1000..1000) and name (at most 200 characters)."""
+    """tile_size (1..MAX_TILE), priority (PRIORITY) and name (at most 200 characters)."""
     name = str(fields.get("name") or "").strip()
     if len(name) > MAX_NAME:
         raise error_at(422, "name", f"at most {MAX_NAME} characters, got {len(name)}")
     return JobOptions(
-        tile_size=_int_field(fields.get("tile_size"), "tile_size", 1, 1024, default_tile),
-        priority=_int_field(fields.get("priority"), "priority", -1000, 1000, 0),
+        tile_size=_int_field(fields.get("tile_size"), "tile_size", 1, MAX_TILE, default_tile),
+        priority=_int_field(fields.get("priority"), "priority", *PRIORITY, 0),
         name=name,
     )

@@ -32,8 +32,9 @@ from service.settings import Settings
 from tracer.identity import canonical_json, scene_hash
 from tracer.loading import load_scene
 from tracer.render import render_image
+from tracer.tiles import tile_grid
 from tracer.world import World
-from worker.queue import GROUP, Queue, k_done, k_tiles, tile_rects
+from worker.queue import GROUP, Queue, k_done, k_tiles
 from worker.redis_server import free_port
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -118,7 +119,7 @@ def stitch(queue: Queue, job: str) -> np.ndarray:
     """float32 (h, w, 3) from the committed tiles; every tile must be there."""
     rec = queue.job(job)
     assert rec is not None, f"job {job} is gone"
-    rects = tile_rects(rec["width"], rec["height"], rec["tile_size"])
+    rects = tile_grid(rec["width"], rec["height"], rec["tile_size"])
     pixels = queue.tile_pixels(job)
     missing = sorted(set(range(len(rects))) - set(pixels))
     extra = sorted(set(pixels) - set(range(len(rects))))

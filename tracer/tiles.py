@@ -28,6 +28,10 @@ class Rect:
     def size(self) -> int:
         return self.width * self.height
 
+    def __iter__(self):
+        """x0, y0, x1, y1: a Rect unpacks like the tuple it is made from."""
+        return iter((self.x0, self.y0, self.x1, self.y1))
+
 
 def as_rect(rect: Rect | tuple[int, int, int, int]) -> Rect:
     return rect if isinstance(rect, Rect) else Rect(*map(int, rect))

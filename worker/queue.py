@@ -170,12 +170,6 @@ def new_job_id() -> str:
     return secrets.token_hex(6)
 
 
-def tile_rects(width: int, height: int, size: int) -> list[tuple[int, int, int, int]]:
-    """tracer.tiles.tile_grid (the one definition of the grid, which lua/reconcile.lua
-    recomputes) as (x0, y0, x1, y1) tuples, the spelling the farm's tests still use."""
-    return [(r.x0, r.y0, r.x1, r.y1) for r in tile_grid(width, height, size)]
-
-
 # -- tile pixels: the one codec of rf:job:{id}:pixels ---------------------------------------------
 def encode_pixels(pixels: np.ndarray, rect: Rect | tuple[int, int, int, int]) -> bytes:
     """A rendered tile's (h, w, 3) RGB as stored: little-endian float32, row-major."""

@@ -11,12 +11,12 @@ from fastapi.concurrency import run_in_threadpool
 from starlette.formparsers import MultiPartException, MultiPartParser
 from starlette.requests import ClientDisconnect
 
-from worker.queue import FINISHED, LIVE
+from worker.queue import FINISHED, LIVE, Status
 
 from ..deps import PreviewsDep, QueueDep, SettingsDep
 from ..errors import ApiError, job_or_404
 from ..imaging import job_dir
-from ..settings import Settings
+from ..settings import MAX_TILE, PRIORITY, Settings
 from ..submit import submit_job
 from ..uploads import (
     JSON_TYPES,
@@ -34,6 +34,8 @@ from ..uploads import (
     upload_from_parts,
 )
 from ..views import ErrorBody, Job, JobTiles, job_view
+
+LOW, HIGH = PRIORITY
 
 router = APIRouter(tags=["jobs"])
 MAX_FIELDS = 16  # plain (non-file) form fields: tile_size, priority, name, scene
@@ -66,8 +68,8 @@ UPLOAD_BODY = {
                         "assets": {"type": "array",
                                    "items": {"type": "string", "format": "binary"},
                                    "description": "referenced files; filename = relative path"},
-                        "tile_size": {"type": "integer", "minimum": 1, "maximum": 1024},
-                        "priority": {"type": "integer", "minimum": -1000, "maximum": 1000},
+                        "tile_size": {"type": "integer", "minimum": 1, "maximum": MAX_TILE},
+                        "priority": {"type": "integer", "minimum": LOW, "maximum": HIGH},
                         "name": {"type": "string", "maxLength": 200},
                     },
                 }
@@ -136,8 +138,10 @@ async def create_job(
     response: Response,
     queue: QueueDep,
     settings: SettingsDep,
-    tile_size: Annotated[int | None, Query(ge=1, le=1024, description="tile edge")] = None,
-    priority: Annotated[int | None, Query(ge=-1000, le=1000, description="higher first")] = None,
+    tile_size: Annotated[int | None, Query(ge=1, le=MAX_TILE, description="tile edge")] = None,
+    priority: Annotated[
+        int | None, Query(ge=PRIORITY[0], le=PRIORITY[1], description="higher first")
+    ] = None,
     name: Annotated[str | None, Query(max_length=200)] = None,
 ) -> dict:
     """The body is a scene document (JSON/YAML), a zip, or multipart/form-data (part `scene`,
@@ -219,7 +223,7 @@ def cancel_job(job_id: str, queue: QueueDep) -> dict:
     if rec["status"] in FINISHED:
         raise _finished(job_id, rec["status"])
     status = queue.cancel(job_id)
-    if status != "cancelled":  # it finished meanwhile
+    if status != Status.CANCELLED:  # it finished meanwhile
         raise _finished(job_id, status)
     return job_view(job_or_404(queue, job_id))
 

@@ -17,7 +17,6 @@ from worker.queue import (
     decode_pixels,
     encode_pixels,
     k_tiles,
-    tile_rects,
 )
 
 WIDTH, HEIGHT, SIZE = 50, 37, 16  # a 4 x 3 grid whose right column and bottom row are clipped
@@ -85,12 +84,6 @@ def test_stitch_names_the_tile_whose_payload_is_wrong():
     assert str(info.value) == (
         "tile 7: 24 bytes of tile pixels for the 2x16 tile at (48, 16), expected 384 (RGB float32)"
     )
-
-
-def test_tile_rects_is_tile_grid():
-    assert tile_rects(WIDTH, HEIGHT, SIZE) == [
-        (r.x0, r.y0, r.x1, r.y1) for r in tile_grid(WIDTH, HEIGHT, SIZE)
-    ]
 
 
 def _queued_rects(queue, job) -> dict[int, Rect]:

@@ -38,7 +38,8 @@ from farm_harness import (
 )
 
 from scenes import feature_scene
-from worker.queue import Queue, Tile, k_tiles, tile_rects
+from tracer.tiles import tile_grid
+from worker.queue import Queue, Tile, k_tiles
 
 # 96x72: 30 tiles of 16 px, 2 of 64. LIGHT renders in ~0.1 s in all; HEAVY in ~2 s with the
 # native hits stage, its tiles taking 20-470 ms each: long enough to catch a worker in the middle
@@ -84,7 +85,7 @@ def test_farm_image_is_bit_identical(redis_server, queue, tmp_path, n_workers):
             wait_all_committed(queue, job, JOB_TIMEOUT, diag)
         assert_exactly_once(queue, jobs.values(), diag=diag)
         for size, job in jobs.items():
-            assert queue.job(job)["tiles_total"] == len(tile_rects(96, 72, size))
+            assert queue.job(job)["tiles_total"] == len(tile_grid(96, 72, size))
             assert_identical(finish(queue, job), reference(LIGHT, size), f"tile size {size}")
             assert queue.job(job)["status"] == "done"
         assert queue.queue_depth() == 0
@@ -271,7 +272,7 @@ def test_poison_tile_is_dead_lettered(redis_server, queue, tmp_path):
 
         assert [rc for _, rc in crashes] == [70, 70], f"want exactly 2 crashes\n{diag()}"
         rec = queue.job(bad)
-        rect = tile_rects(96, 72, 16)[crash]
+        rect = tuple(tile_grid(96, 72, 16)[crash])
         assert re.search(rf"\btile {crash}\b", rec["error"]), rec
         assert str(rect) in rec["error"], rec
         assert rec["finished_at"] is not None
@@ -408,7 +409,7 @@ def test_sigterm_finishes_current_tile(redis_server, queue, tmp_path):
         assert committed(queue, job) == before | {tile}, diag()
         assert worker_of(queue, job)[tile] == proc.consumer
         assert not [p for p in pending(queue, job) if p["consumer"] == proc.consumer], diag()
-        x0, y0, x1, y1 = tile_rects(96, 72, 48)[tile]
+        x0, y0, x1, y1 = tile_grid(96, 72, 48)[tile]
         got = np.frombuffer(queue.tile_pixels(job)[tile], "<f4").reshape(y1 - y0, x1 - x0, 3)
         assert_identical(got, reference(HEAVY, 48)[y0:y1, x0:x1], f"tile {tile}")
         assert "stopped after" in proc.log()
@@ -447,7 +448,7 @@ def test_the_last_commit_and_a_submit_wake_their_waiters(queue):
     job = submit(queue, SMALL, 16)
     assert queue.wait_farm_event(seen, 0.05) != seen  # the submit's "queued" event
     assert queue.wait_assemble(0.01) is False  # nothing complete yet
-    n = len(tile_rects(48, 36, 16))
+    n = len(tile_grid(48, 36, 16))
     for k in range(n):
         tile = queue.take_new("w1", [job])
         assert tile is not None

@@ -28,7 +28,8 @@ from farm_harness import HEARTBEAT_S, ApiServer, Workers
 from scenes import feature_scene
 from service.settings import Settings
 from tracer.imageio import read_image
-from worker.queue import Queue, tile_rects
+from tracer.tiles import tile_grid
+from worker.queue import Queue
 
 _missing = browser_missing()
 pytestmark = [
@@ -147,7 +148,7 @@ def assert_shows_final_image(page, api: httpx.Client, job: dict, tmp_path) -> No
     (tmp_path / "final.png").write_bytes(r.content)
     png, _ = read_image(tmp_path / "final.png")
     w, h = job["width"], job["height"]
-    points = [((x0 + x1) // 2, (y0 + y1) // 2) for x0, y0, x1, y1 in tile_rects(w, h, TILE)]
+    points = [((x0 + x1) // 2, (y0 + y1) // 2) for x0, y0, x1, y1 in tile_grid(w, h, TILE)]
     points += [(x, y) for x in range(0, w, 7) for y in range(0, h, 11)]
     shown = np.array(canvas_pixels(page, CANVAS, points), dtype=int)
     want = np.array([png[y, x, :3] for x, y in points], dtype=int)
