@@ -50,5 +50,10 @@ bench: $(STAMP)
 bench-spd: $(STAMP)
 	$(BIN)/python bench/spd.py
 
+# Many jobs through a real farm, all deleted: Redis must return to its baseline (bench/soak.py).
+.PHONY: soak
+soak: $(STAMP)
+	$(BIN)/python bench/soak.py
+
 clean:
 	rm -rf $(OUT) .pytest_cache
