@@ -27,10 +27,11 @@ from .metrics import metrics_registry
 from .previews import PreviewCache
 from .routes import dashboard, events, health, images, jobs, workers
 from .settings import Settings, get_settings
+from .streams import StreamBroker
 
 log = logging.getLogger("rayfarm.service")
 API = "/api/v1"
-SSE_THREADS = 256  # open event streams each hold a thread (and a connection) while they wait
+SSE_THREADS = 8  # the event streams' short reads (backlog, job record): threads and connections
 JOIN_TIMEOUT_S = 5.0
 
 
@@ -61,8 +62,12 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         )
         app.state.assembler = assembler
         thread, stop = start_assembler(assembler)
+    app.state.broker = StreamBroker(queue)
     try:
-        yield
+        async with anyio.create_task_group() as streams:  # the event streams' one reader
+            streams.start_soon(app.state.broker.run)
+            yield
+            streams.cancel_scope.cancel()
     finally:
         if stop is not None:
             stop.set()

@@ -12,6 +12,7 @@ from worker.queue import Queue
 
 from .previews import PreviewCache
 from .settings import Settings
+from .streams import StreamBroker
 
 
 def get_queue(request: Request) -> Queue:
@@ -28,8 +29,13 @@ def get_previews(request: Request) -> PreviewCache:
 
 
 def get_sse_limiter(request: Request) -> anyio.CapacityLimiter:
-    """The thread limiter for SSE's blocking reads (kept apart from the request pool's)."""
+    """The thread limiter for SSE's short reads (kept apart from the request pool's)."""
     return request.app.state.sse_limiter
+
+
+def get_broker(request: Request) -> StreamBroker:
+    """The process's one reader of the event streams, which every SSE stream waits on."""
+    return request.app.state.broker
 
 
 def get_metrics_registry(request: Request) -> CollectorRegistry:
@@ -40,5 +46,6 @@ def get_metrics_registry(request: Request) -> CollectorRegistry:
 QueueDep = Annotated[Queue, Depends(get_queue)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 PreviewsDep = Annotated[PreviewCache, Depends(get_previews)]
+BrokerDep = Annotated[StreamBroker, Depends(get_broker)]
 LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
 RegistryDep = Annotated[CollectorRegistry, Depends(get_metrics_registry)]

@@ -1,9 +1,11 @@
 """Server-sent events from the Redis event streams.
 
 Each SSE `id:` is the Redis stream entry id, so a client reconnecting with `Last-Event-ID` resumes
-right after the last event it saw, across API restarts. The blocking XREADs run in worker threads
-(their own capacity limiter, so open streams never starve the request thread pool); a comment
-line keeps idle connections open. A job's stream ends after its final status event.
+right after the last event it saw, across API restarts. A stream reads its backlog itself, with
+short non-blocking XREADs in worker threads (their own capacity limiter, so open streams never
+starve the request thread pool), then waits for new events on the process's one blocking reader
+(service/streams.py): open streams hold no Redis connection while they wait. A comment line
+keeps idle connections open. A job's stream ends after its final status event.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import anyio
 import anyio.to_thread
 
 from worker.queue import FINISHED, Queue
+
+from .streams import Event, StreamBroker, Subscription
 
 _STREAM_ID = re.compile(r"^\d+-\d+$")
 FINAL = {s.value for s in FINISHED}
@@ -49,48 +53,92 @@ def format_event(event_id: str, fields: dict[str, str]) -> tuple[str, str]:
     return kind, text
 
 
+def _key(event_id: str) -> tuple[int, int]:
+    ms, _, seq = event_id.partition("-")
+    return int(ms), int(seq or 0)
+
+
+async def _live(sub: Subscription, last: str, keepalive_s: float) -> AsyncIterator[Event]:
+    """The broker's events after `last` until keepalive_s pass without one, or the subscription
+    overflows (then the caller reads Redis again from its last id)."""
+    after = _key(last)
+    while await sub.wait(keepalive_s):
+        events, overflowed = sub.take()
+        for event_id, fields in events:
+            if _key(event_id) > after:
+                after = _key(event_id)
+                yield event_id, fields
+        if overflowed:
+            return
+
+
 async def job_events(
     queue: Queue,
+    broker: StreamBroker,
     job: str,
     last_id: str | None,
     limiter: anyio.CapacityLimiter,
     keepalive_s: float = 15.0,
 ) -> AsyncIterator[str]:
     """A job's events after last_id; ends after the final status event (or once the job has
-    finished and everything up to now was sent)."""
+    finished and everything up to now was sent). The backlog comes from Redis (short reads),
+    then the broker's live events; after a keep-alive period without any, the job's record is
+    looked at again."""
     last = last_id or "0-0"
     yield "retry: 2000\n\n"
-    while True:
-        rec = await anyio.to_thread.run_sync(queue.job, job, limiter=limiter)
-        finished = rec is None or rec["status"] in FINAL
-        block = DRAIN_MS if finished else int(keepalive_s * 1000)
-        events = await anyio.to_thread.run_sync(queue.events, job, last, block, limiter=limiter)
-        for event_id, fields in events:
-            last = event_id
-            kind, text = format_event(event_id, fields)
-            yield text
-            if kind == "status" and fields.get("status") in FINAL:
-                return
-        if not events:
+    async with broker.subscribe(job) as sub:
+        while True:
+            rec = await anyio.to_thread.run_sync(queue.job, job, limiter=limiter)
+            finished = rec is None or rec["status"] in FINAL
+            events = await anyio.to_thread.run_sync(
+                queue.events, job, last, DRAIN_MS, limiter=limiter
+            )
+            for event_id, fields in events:
+                last = event_id
+                kind, text = format_event(event_id, fields)
+                yield text
+                if kind == "status" and fields.get("status") in FINAL:
+                    return
+            if events:
+                continue  # (at most a batch at a time) read on
             if finished:  # its final event was before last_id: nothing more will come
                 return
-            yield ": keep-alive\n\n"
+            quiet = True
+            async for event_id, fields in _live(sub, last, keepalive_s):
+                quiet = False
+                last = event_id
+                kind, text = format_event(event_id, fields)
+                yield text
+                if kind == "status" and fields.get("status") in FINAL:
+                    return
+            if quiet:
+                yield ": keep-alive\n\n"
 
 
 async def farm_events(
     queue: Queue,
+    broker: StreamBroker,
     last_id: str | None,
     limiter: anyio.CapacityLimiter,
     keepalive_s: float = 15.0,
 ) -> AsyncIterator[str]:
     """Farm-wide events (job status changes) after last_id, or from now on. Never ends."""
-    last = last_id or await anyio.to_thread.run_sync(queue.last_event_id, None, limiter=limiter)
-    yield "retry: 2000\n\n"
-    block = int(keepalive_s * 1000)
-    while True:
-        events = await anyio.to_thread.run_sync(queue.events, None, last, block, limiter=limiter)
-        for event_id, fields in events:
-            last = event_id
-            yield format_event(event_id, fields)[1]
-        if not events:
-            yield ": keep-alive\n\n"
+    async with broker.subscribe(None) as sub:
+        last = last_id or await anyio.to_thread.run_sync(queue.last_event_id, None, limiter=limiter)
+        yield "retry: 2000\n\n"
+        while True:
+            events = await anyio.to_thread.run_sync(
+                queue.events, None, last, DRAIN_MS, limiter=limiter
+            )
+            for event_id, fields in events:
+                last = event_id
+                yield format_event(event_id, fields)[1]
+            if events:
+                continue
+            quiet = True
+            async for event_id, fields in _live(sub, last, keepalive_s):
+                quiet = False
+                last = event_id
+                yield format_event(event_id, fields)[1]
+            if quiet:
+                yield ": keep-alive\n\n"

@@ -448,6 +448,11 @@ class Queue:
     def tile_pixels(self, job: str) -> dict[int, bytes]:
         return {int(k): v for k, v in self.r.hgetall(k_pixels(job)).items()}
 
+    def some_tile_pixels(self, job: str, tiles: list[int]) -> list[bytes | None]:
+        """The stored pixels of these tiles (None where there are none), in one HMGET: a big
+        job's pixels read a batch at a time, never all at once (the previews)."""
+        return self.r.hmget(k_pixels(job), tiles) if tiles else []
+
     def committed_tiles(self, job: str) -> set[int]:
         return {int(t) for t in self.r.smembers(k_done(job))}
 
@@ -489,6 +494,16 @@ class Queue:
         key = k_events(job) if job else K_EVENTS
         res = self.r.xread({key: last_id}, count=500, block=block_ms)
         return [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for _, es in res or [] for i, f in es]
+
+    def events_of(self, cursors: dict[str | None, str], block_ms: int | None = None) -> dict:
+        """Several events streams in one XREAD: {job (None: the farm's): last id} → {job:
+        [(event id, {field: value})]} for those with events after their id, waiting up to
+        block_ms for any. The API's one stream reader (service/streams.py) waits here."""
+        keys = {(k_events(j) if j else K_EVENTS): j for j in cursors}
+        res = self.r.xread({k_events(j) if j else K_EVENTS: c for j, c in cursors.items()},
+                           count=500, block=block_ms)  # fmt: skip
+        return {keys[_s(key)]: [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for i, f in es]
+                for key, es in res or [] if es}  # fmt: skip
 
     # -- metrics --------------------------------------------------------------------------------
     def job_counts(self, limit: int = 100_000) -> dict[str, int]:

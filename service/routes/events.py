@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Header, Query
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from ..deps import LimiterDep, QueueDep, SettingsDep
+from ..deps import BrokerDep, LimiterDep, QueueDep, SettingsDep
 from ..errors import job_or_404
 from ..sse import farm_events, job_events, valid_last_id
 from ..views import ErrorBody
@@ -46,6 +46,7 @@ STREAM = {"content": {"text/event-stream": {}}, "description": "an SSE stream"}
 async def job_event_stream(
     job_id: str,
     queue: QueueDep,
+    broker: BrokerDep,
     limiter: LimiterDep,
     settings: SettingsDep,
     start: ResumeDep,
@@ -55,7 +56,7 @@ async def job_event_stream(
     ?last_event_id=) to resume. The stream ends after the final status (done, failed,
     cancelled)."""
     await run_in_threadpool(job_or_404, queue, job_id)
-    events = job_events(queue, job_id, start, limiter, settings.keepalive_s)
+    events = job_events(queue, broker, job_id, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)
 
 
@@ -67,9 +68,10 @@ async def job_event_stream(
 )
 async def farm_event_stream(
     queue: QueueDep,
+    broker: BrokerDep,
     limiter: LimiterDep,
     settings: SettingsDep,
     start: ResumeDep,
 ) -> StreamingResponse:
-    events = farm_events(queue, start, limiter, settings.keepalive_s)
+    events = farm_events(queue, broker, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)
