@@ -11,7 +11,7 @@ from worker.queue import Status
 
 from ..deps import PreviewsDep, QueueDep, SettingsDep
 from ..errors import ApiError, job_or_404
-from ..imaging import FORMATS, image_path, preview_png
+from ..imaging import FORMATS, image_path, preview_scale
 from ..views import ErrorBody
 
 router = APIRouter(tags=["images"])
@@ -60,7 +60,8 @@ def get_image(
         200: {"content": {"image/png": {}}, "description": "the tiles rendered so far"},
         404: {"model": ErrorBody, "description": "no such job"},
     },
-    summary="The image as far as it is rendered (unrendered tiles are a checkerboard)",
+    summary="The image as far as it is rendered (unrendered tiles are a checkerboard), at most "
+    "1024 pixels on its long side",
 )
 def get_preview(
     job_id: str,
@@ -71,11 +72,8 @@ def get_preview(
     rec = job_or_404(queue, job_id)
     headers = {"Cache-Control": "no-store"}
     final = image_path(settings.data_dir, job_id, "png")
-    if rec["status"] == Status.DONE and final.is_file():
+    small = preview_scale(rec["width"], rec["height"]) == 1
+    if rec["status"] == Status.DONE and small and final.is_file():
         return FileResponse(final, media_type="image/png", headers=headers)
-    png = previews.get(job_id, rec["tiles_done"])
-    if png is None:
-        pixels = queue.tile_pixels(job_id)
-        png = preview_png(rec["width"], rec["height"], rec["tile_size"], pixels)
-        previews.put(job_id, rec["tiles_done"], png)
+    png = previews.get_or_build(queue, rec)
     return Response(png, media_type="image/png", headers=headers)
