@@ -57,7 +57,11 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     thread = stop = None
     if settings.assembler:
         assembler = Assembler(
-            queue, settings.data_dir, settings.assemble_interval_s, settings.reconcile_interval_s
+            queue,
+            settings.data_dir,
+            settings.assemble_interval_s,
+            settings.reconcile_interval_s,
+            settings.job_ttl_s,
         )
         app.state.assembler = assembler
         thread, stop = start_assembler(assembler)

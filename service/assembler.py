@@ -1,6 +1,7 @@
 """The assembler: stitches jobs whose tiles are all committed into image files, marks them done.
 
-It also reconciles every couple of seconds (re-queueing tiles lost from the streams). It is
+It also reconciles every couple of seconds (re-queueing tiles lost from the streams) and deletes
+finished jobs older than the retention time (job_ttl_s), a bounded batch per round. It is
 idempotent: files are written atomically (temp file, then rename) before `mark_done`, which only
 a live job accepts, so two assemblers, or a restart mid-assembly, only rewrite the same bytes.
 """
@@ -17,12 +18,13 @@ from pathlib import Path
 import redis
 
 from tracer.imageio import write_image
-from worker.queue import LIVE, Queue, Status
+from worker.queue import LIVE, Queue, Status, now_s
 
 from .imaging import image_path, job_dir, stitch
 
 log = logging.getLogger("rayfarm.assembler")
 INT32_MAX = 2**31 - 1
+SWEEP_BATCH = 100  # expired jobs deleted per round at most
 
 
 class Assembler:
@@ -34,12 +36,15 @@ class Assembler:
         data_dir: Path,
         interval_s: float = 0.25,
         reconcile_s: float = 2.0,
+        job_ttl_s: float = 0.0,
     ) -> None:
         self.queue = queue
         self.data_dir = Path(data_dir)
         self.interval_s = interval_s
         self.reconcile_s = reconcile_s
+        self.job_ttl_s = job_ttl_s  # finished jobs older than this are deleted (0: never)
         self.assembled = 0  # jobs this instance marked done
+        self.expired = 0  # jobs this instance deleted as expired
 
     def run(self, stop: threading.Event) -> None:
         last_reconcile = float("-inf")
@@ -50,6 +55,7 @@ class Assembler:
                     last_reconcile = time.monotonic()
                     if requeued:
                         log.warning("re-queued %d lost tiles", requeued)
+                    self.sweep()
                 for job in self.queue.to_assemble():
                     if stop.is_set():
                         break
@@ -82,12 +88,20 @@ class Assembler:
         if rec["status"] not in LIVE:
             return rec["status"]
         total = rec["tiles_total"]
-        if self.queue.committed_tiles(job) != set(range(total)):
+        if self.queue.committed_count(job) < total:
             self.queue.reconcile(job)  # re-queues whatever is missing
             return "incomplete"
         width, height, size = rec["width"], rec["height"], rec["tile_size"]
+        pixels = self.queue.tile_pixels(job)
+        missing = [t for t in range(total) if t not in pixels]
+        if missing:  # committed, but their pixels are gone: render them again, never black
+            n = self.queue.uncommit_missing(job, missing)
+            log.error("job %s: %d committed tiles have no pixels (%s); re-queued", job, n,
+                      missing[:10])  # fmt: skip
+            self.queue.reconcile(job)
+            return "incomplete"
         try:
-            img = stitch(width, height, size, self.queue.tile_pixels(job))
+            img = stitch(width, height, size, pixels)
         except ValueError as exc:
             log.error("job %s: %s", job, exc)
             self.queue.fail(job, f"assembly failed: {exc}")
@@ -107,6 +121,20 @@ class Assembler:
         self.assembled += 1
         log.info("job %s assembled (%dx%d, %d tiles)", job, width, height, total)
         return "done"
+
+    def sweep(self) -> int:
+        """Delete up to SWEEP_BATCH jobs finished more than job_ttl_s ago, with their files."""
+        if self.job_ttl_s <= 0:
+            return 0
+        n = 0
+        for job in self.queue.expired_jobs(now_s() - self.job_ttl_s, SWEEP_BATCH):
+            if self.queue.delete(job):
+                shutil.rmtree(job_dir(self.data_dir, job), ignore_errors=True)
+                n += 1
+        if n:
+            self.expired += n
+            log.info("deleted %d jobs finished more than %g s ago", n, self.job_ttl_s)
+        return n
 
 
 def _metadata(rec: dict) -> dict:

@@ -22,6 +22,8 @@ ENV = {
     "RAYFARM_MAX_ZIP_ENTRIES": "max_zip_entries",
     "RAYFARM_DEFAULT_TILE": "default_tile",
     "RAYFARM_ASSEMBLER": "assembler",
+    # retention
+    "RAYFARM_JOB_TTL_S": "job_ttl_s",
 }
 
 
@@ -40,6 +42,9 @@ class Settings(BaseModel):
     assemble_interval_s: float = Field(0.25, gt=0)  # assembler's longest wait (wake-ups end it)
     reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles
     keepalive_s: float = Field(15.0, gt=0)  # SSE comment line period
+    # retention: finished jobs (done, failed, cancelled) older than this are deleted with their
+    # pixels, files and (once unused) scene by the assembler's sweep; 0 keeps them for ever
+    job_ttl_s: float = Field(7 * 24 * 3600.0, ge=0)
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:

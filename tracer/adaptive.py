@@ -29,6 +29,8 @@ them: a 64x64 tile traces 66x66 first passes (+6 % of the first pass). With min_
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from .sampling import BATCH_SAMPLES, progressive_offsets
@@ -37,16 +39,33 @@ from .whitted import trace
 from .world import World
 
 
+class RenderStopped(Exception):
+    """A render given `should_stop` was told to stop (between two batches of samples)."""
+
+
+def check_stop(should_stop: Callable[[], bool] | None) -> None:
+    """Raise RenderStopped if should_stop says so; it changes nothing else."""
+    if should_stop is not None and should_stop():
+        raise RenderStopped("render stopped")
+
+
 def sample_sums(
-    world: World, rows: np.ndarray, cols: np.ndarray, first: int, count: int, stats: dict
+    world: World,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    first: int,
+    count: int,
+    stats: dict,
+    should_stop: Callable[[], bool] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(Σ rgb, Σ rgb²), float64 (k, 3) each, of samples first .. first+count−1 of the k pixels
-    (rows, cols) (k,), summed in sample order."""
+    (rows, cols) (k,), summed in sample order. `should_stop` is asked before each batch."""
     k = rows.size
     total = np.zeros((k, 3))
     total2 = np.zeros((k, 3))
     step = max(1, BATCH_SAMPLES // count)
     for a in range(0, k, step):
+        check_stop(should_stop)
         r, c = rows[a : a + step], cols[a : a + step]
         sx, sy = progressive_offsets(world.seed, r, c, first, count)
         dirs = world.camera.directions(np.repeat(r, count), np.repeat(c, count), sx.ravel(),
@@ -94,10 +113,12 @@ def render_tile_adaptive(
     max_spp: int,
     threshold: float,
     spp_map: np.ndarray | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> np.ndarray:
     """Linear RGB float32 (h, w, 3) of the pixels of rect, adaptively sampled (module docstring).
 
-    `spp_map`, when given (h, w) int, receives each pixel's sample count."""
+    `spp_map`, when given (h, w) int, receives each pixel's sample count. `should_stop`, when
+    given, is asked between batches of samples; True raises RenderStopped."""
     if not 2 <= min_spp <= max_spp:
         raise ValueError(f"need 2 <= min_spp <= max_spp, got {min_spp}, {max_spp}")
     # the first pass over the tile and its one-pixel border (the border only where the image is,
@@ -108,7 +129,7 @@ def render_tile_adaptive(
     gx1, gy1 = min(rect.x1 + b, world.width), min(rect.y1 + b, world.height)
     gw, gh = gx1 - gx0, gy1 - gy0
     grows, gcols = np.divmod(np.arange(gw * gh), gw)
-    s1, s2 = sample_sums(world, grows + gy0, gcols + gx0, 0, min_spp, stats)
+    s1, s2 = sample_sums(world, grows + gy0, gcols + gx0, 0, min_spp, stats, should_stop)
     means = (s1 / min_spp).reshape(gh, gw, 3)
     if b:
         # pad by replication where the grown rectangle stops at the image's edge (no neighbour)
@@ -131,7 +152,7 @@ def render_tile_adaptive(
     done = min_spp  # samples every live pixel has: all start at min_spp and double together
     while live.size:
         count = min(done, max_spp - done)
-        a1, a2 = sample_sums(world, rows[live], cols[live], done, count, stats)
+        a1, a2 = sample_sums(world, rows[live], cols[live], done, count, stats, should_stop)
         total[live] += a1
         total2[live] += a2
         done += count

@@ -2,19 +2,30 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-from .adaptive import render_tile_adaptive
+from .adaptive import RenderStopped, check_stop, render_tile_adaptive
 from .sampling import BATCH_SAMPLES, pixel_offsets
 from .tiles import Rect, as_rect, tile_grid
 from .whitted import new_stats, trace
 from .world import World
 
+__all__ = ["RenderStopped", "render_image", "render_tile"]
 
-def render_tile(world: World, rect: Rect | tuple[int, int, int, int], stats: dict | None = None):
+
+def render_tile(
+    world: World,
+    rect: Rect | tuple[int, int, int, int],
+    stats: dict | None = None,
+    should_stop: Callable[[], bool] | None = None,
+):
     """Linear RGB float32 (h, w, 3) of the pixels in rect = (x0, y0, x1, y1), half-open.
 
-    `stats`, when given, gets ray counts added (eye, shadow, reflected, refracted). With
+    `stats`, when given, gets ray counts added (eye, shadow, reflected, refracted).
+    `should_stop`, when given, is asked between batches of samples: True raises RenderStopped
+    (the farm's worker aborts a tile of a cancelled job so); it never changes the pixels. With
     ``image.adaptive`` the pixels are sampled adaptively (tracer/adaptive.py), else each pixel is
     the plain mean of its ``spp`` stratified samples (tracer/sampling.py)."""
     rect = as_rect(rect)
@@ -24,8 +35,9 @@ def render_tile(world: World, rect: Rect | tuple[int, int, int, int], stats: dic
     adaptive = world.scene.image.adaptive
     if adaptive is not None:  # image.adaptive: tracer/adaptive.py
         return render_tile_adaptive(
-            world, rect, stats, adaptive.min_spp, adaptive.max_spp, adaptive.threshold
-        )
+            world, rect, stats, adaptive.min_spp, adaptive.max_spp, adaptive.threshold,
+            should_stop=should_stop,
+        )  # fmt: skip
     rows, cols = np.divmod(np.arange(rect.size), rect.width)
     rows += rect.y0
     cols += rect.x0
@@ -33,6 +45,7 @@ def render_tile(world: World, rect: Rect | tuple[int, int, int, int], stats: dic
     out = np.empty((rect.size, 3), dtype=np.float32)
     step = max(1, BATCH_SAMPLES // spp)
     for a in range(0, rect.size, step):
+        check_stop(should_stop)
         r, c = rows[a : a + step], cols[a : a + step]
         sx, sy = pixel_offsets(world.seed, spp, r, c)
         dirs = world.camera.directions(np.repeat(r, spp), np.repeat(c, spp), sx.ravel(), sy.ravel())

@@ -2,12 +2,17 @@
 
 CPU-bound rendering runs on the main thread; a daemon thread renews the tile's lease and writes
 the heartbeat, so a long render never lets the lease lapse (numpy and Embree release the GIL).
+Between batches of samples the render asks whether the tile's job is still live (at most every
+STOP_CHECK_S): a cancelled job's tile is dropped within a fraction of a second, not rendered to
+the end. Redis being unreachable, busy (a long script), loading, or refusing the credentials is
+waited out with capped exponential backoff and jitter, never an exit and never a busy loop.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import random
 import signal
 import socket
 import threading
@@ -17,13 +22,51 @@ from dataclasses import dataclass
 import redis
 
 from tracer import native
-from tracer.render import render_tile
+from tracer.render import RenderStopped, render_tile
 from tracer.whitted import RAY_KINDS, new_stats
 
 from .queue import ALIVE_BEATS, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile, encode_pixels
 from .scene_cache import SceneCache
 
 log = logging.getLogger("rayfarm.worker")
+STOP_CHECK_S = 0.2  # how often a render looks whether its job is still live
+# Redis errors a worker waits out: the server restarting, loading its AOF, busy with a long
+# script, or (a password being rotated) refusing the credentials; ConnectionError covers
+# AuthenticationError (NOAUTH, WRONGPASS) and BusyLoadingError (LOADING) in redis-py
+RETRY_ERRORS = (redis.ConnectionError, redis.TimeoutError)
+RETRY_REPLIES = ("BUSY", "NOAUTH", "WRONGPASS", "LOADING", "MASTERDOWN", "READONLY")
+
+
+def retryable(exc: BaseException) -> bool:
+    """Whether a Redis error is one to wait out (the others are bugs, and end the worker)."""
+    if isinstance(exc, RETRY_ERRORS):
+        return True
+    return isinstance(exc, redis.ResponseError) and str(exc).startswith(RETRY_REPLIES)
+
+
+def redis_trouble(exc: BaseException) -> str:
+    """What a retryable Redis error means, for the log."""
+    if isinstance(exc, redis.AuthenticationError) or str(exc).startswith(("NOAUTH", "WRONGPASS")):
+        return "Redis refused the credentials"
+    if str(exc).startswith("BUSY"):
+        return "Redis is busy"
+    return "Redis unreachable"
+
+
+class Backoff:
+    """Capped exponential backoff with jitter: base, 2·base, 4·base ... cap, each drawn from
+    [d/2, d] so that workers restarted together do not retry together."""
+
+    def __init__(self, base_s: float = 0.5, cap_s: float = 10.0):
+        self.base_s, self.cap_s, self.failures = base_s, cap_s, 0
+
+    def next(self) -> float:
+        d = min(self.cap_s, self.base_s * 2**self.failures)
+        self.failures = min(self.failures + 1, 30)
+        return random.uniform(d / 2, d)
+
+    def reset(self) -> None:
+        self.failures = 0
 
 
 @dataclass
@@ -32,6 +75,7 @@ class WorkerConfig:
     heartbeat_s: float = HEARTBEAT_S  # heartbeat and lease-renewal period
     max_deliveries: int = MAX_DELIVERIES  # a tile delivered more often is dead-lettered
     poll_s: float = 0.25  # longest idle wait between looks for work (a farm event ends it)
+    retry_max_s: float = 10.0  # the longest wait between retries of an unusable Redis
     name: str | None = None  # consumer name; default host-pid
 
 
@@ -44,6 +88,7 @@ class Worker:
         self.scenes = SceneCache(queue)
         self.current: Tile | None = None
         self.tiles_done = 0
+        self.tiles_aborted = 0  # tiles dropped mid-render: their job was cancelled or re-run
         self.rays = 0
         self.busy_s = 0.0
         self.started = time.time()
@@ -63,36 +108,48 @@ class Worker:
 
     def run(self, max_tiles: int | None = None) -> None:
         beat = threading.Thread(target=self._beat_loop, name="heartbeat", daemon=True)
-        self._beat()
-        beat.start()
         log.info("worker %s started; hits stage: %s", self.id, native.describe())
         done = 0
+        backoff = Backoff(cap_s=self.cfg.retry_max_s)
         try:
             while not self._stop.is_set():
                 try:
+                    if not beat.ident:  # the first heartbeat, once Redis answers us
+                        self._beat()
+                        beat.start()
                     tile = self.next_tile()
+                    backoff.reset()
                     if tile is None:  # idle: a farm event (a job queued) ends the wait early
                         self._last_event = self.q.wait_farm_event(self._last_event,
                                                                   self.cfg.poll_s)  # fmt: skip
                         continue
                     self.process(tile)
-                except (redis.ConnectionError, redis.TimeoutError):
-                    # Redis restarting, or silent (a cut link: a command's reply times out):
-                    # leases outlive a short outage, and a commit whose reply was lost is settled
-                    # by the protocol (the retaken tile's second result is refused)
-                    log.warning("Redis unreachable; retrying", exc_info=True)
+                except redis.RedisError as exc:
+                    # Redis restarting, silent (a cut link: a command's reply times out), busy or
+                    # refusing us: leases outlive a short outage, and a commit whose reply was
+                    # lost is settled by the protocol (the retaken tile's second result is refused)
+                    if not retryable(exc):
+                        raise
+                    delay = backoff.next()
+                    log.warning("%s; retrying in %.1f s (%s: %s)", redis_trouble(exc), delay,
+                                type(exc).__name__, exc)  # fmt: skip
                     with self._lock:
                         self.current = None
-                    self._stop.wait(1.0)
+                    self._stop.wait(delay)
                     continue
                 done += 1
                 if max_tiles is not None and done >= max_tiles:
                     break
         finally:
             self._stop.set()
-            beat.join(timeout=10)  # no heartbeat may land after we say we are gone
-            self.q.worker_gone(self.id, {"tiles_done": self.tiles_done, "rays": self.rays,
-                                         "busy_s": repr(self.busy_s)})  # fmt: skip
+            if beat.ident:
+                beat.join(timeout=10)  # no heartbeat may land after we say we are gone
+            self.scenes.close()
+            try:
+                self.q.worker_gone(self.id, {"tiles_done": self.tiles_done, "rays": self.rays,
+                                             "busy_s": repr(self.busy_s)})  # fmt: skip
+            except redis.RedisError as exc:  # its alive key expires by itself
+                log.warning("%s: could not say goodbye (%s)", redis_trouble(exc), exc)
             log.info("worker %s stopped after %d tiles", self.id, self.tiles_done)
 
     # -- one tile --------------------------------------------------------------------------------
@@ -122,11 +179,18 @@ class Worker:
         try:
             world = self.scenes.get(tile.scene)
             stats = new_stats()
-            pixels = render_tile(world, tile.rect, stats)
+            pixels = render_tile(world, tile.rect, stats, self._should_stop(tile))
             seconds = time.perf_counter() - start
             data = encode_pixels(pixels, tile.rect)
         except redis.RedisError:
             raise
+        except RenderStopped:  # nothing to acknowledge: the job's stream is gone or re-made
+            log.info("job %s tile %d: the job is no longer live; tile aborted", tile.job,
+                     tile.tile)  # fmt: skip
+            with self._lock:
+                self.current = None
+                self.tiles_aborted += 1
+            return "aborted"
         except Exception as exc:  # a scene that cannot render fails its job, not the worker
             log.exception("job %s tile %d failed", tile.job, tile.tile)
             self.q.dead_letter(tile, self.id, f"tile {tile.tile} {tile.rect}: {exc}")
@@ -145,6 +209,23 @@ class Worker:
             log.info("job %s tile %d: result %s, discarded", tile.job, tile.tile, outcome)
         return outcome
 
+    def _should_stop(self, tile: Tile):
+        """The render's should_stop: True once the tile's job is not live at its revision (asked
+        of Redis at most every STOP_CHECK_S; Redis trouble is left to the commit)."""
+        next_check = time.monotonic() + STOP_CHECK_S
+
+        def should_stop() -> bool:
+            nonlocal next_check
+            if time.monotonic() < next_check:
+                return False
+            next_check = time.monotonic() + STOP_CHECK_S
+            try:
+                return not self.q.tile_live(tile)
+            except redis.RedisError:
+                return False
+
+        return should_stop
+
     # -- heartbeat and lease ---------------------------------------------------------------------
     def _beat(self) -> None:
         with self._lock:
@@ -160,6 +241,7 @@ class Worker:
                 "started_at": repr(self.started),
                 "current": f"{tile.job}:{tile.tile}" if tile else "",
                 "tiles_done": self.tiles_done,
+                "tiles_aborted": self.tiles_aborted,
                 "rays": self.rays,
                 "busy_s": repr(self.busy_s),
                 "rays_per_s": repr(self.rays / self.busy_s if self.busy_s else 0.0),

@@ -14,8 +14,14 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:job:{id}:pixels     HASH    tile index → raw little-endian float32 RGB, row-major (h, w, 3)
                                    (encode_pixels, decode_pixels); tiles as tracer.tiles.tile_grid
     rf:job:{id}:events     STREAM  the job's events for SSE (tile|status), capped ~EVENTS_MAXLEN
+    rf:job:{id}:scan       HASH    the reconciler's pass over a job with tiles missing: rev,
+                                   phase (stream|tiles), cursor (reconcile.lua)
+    rf:job:{id}:seen       SET     tile indices that pass found in the stream
     rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
-                                   written once per content hash (SET NX), shared by jobs
+                                   written once per content hash (SET NX), shared by jobs; it
+                                   expires SCENE_GRACE_MS after its last job is deleted
+    rf:scene:{hash}:jobs   SET     the jobs that use the scene
+    rf:finished            ZSET    finished job id → finished_at (epoch ms), for the sweep
     rf:assemble            SET     jobs whose tiles are all committed, for the assembler
     rf:assemble:wake       LIST    job ids pushed (WAKE_MAXLEN kept) when a job joins rf:assemble:
                                    the assembler blocks on it (BLPOP) instead of polling
@@ -60,6 +66,10 @@ HEARTBEAT_S = 2.0  # a worker's heartbeat and lease-renewal period
 ALIVE_BEATS = 3  # a worker's alive key lasts this many heartbeat periods
 MAX_DELIVERIES = 5  # a tile delivered more often goes to the dead-letter stream
 ALL_JOBS = 10_000  # the most live jobs the reconciler and the queue depth look at
+RECONCILE_BATCH = 5_000  # the most stream entries + tile indices one reconcile call looks at
+SCAN_COUNT = 1_000  # HSCAN/SSCAN's COUNT: per-job reads in bounded steps
+CREATE_BATCH = 10_000  # tiles queued per round trip by create_job
+SCENE_GRACE_MS = 60_000  # a scene no job uses expires this long after (a submit may reuse it)
 TILE_SECONDS_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
 
 
@@ -102,8 +112,20 @@ def k_events(job: str) -> str:
     return f"rf:job:{job}:events"
 
 
+def k_scan(job: str) -> str:
+    return f"rf:job:{job}:scan"
+
+
+def k_seen(job: str) -> str:
+    return f"rf:job:{job}:seen"
+
+
 def k_scene(scene: str) -> str:
     return f"rf:scene:{scene}"
+
+
+def k_scene_jobs(scene: str) -> str:
+    return f"rf:scene:{scene}:jobs"
 
 
 def k_worker(worker: str) -> str:
@@ -115,7 +137,7 @@ def k_alive(worker: str) -> str:
 
 
 K_JOBS, K_ACTIVE, K_ASSEMBLE, K_DEAD = "rf:jobs", "rf:active", "rf:assemble", "rf:dead"
-K_WAKE = "rf:assemble:wake"
+K_WAKE, K_FINISHED = "rf:assemble:wake", "rf:finished"
 K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
 
 
@@ -124,10 +146,8 @@ K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
 # takes CONSTANTS from the head of ARGV; each script names its KEYS and its own arguments.
 _LUA = resources.files(__package__) / "lua"
 _LIB = (_LUA / "lib.lua").read_text(encoding="utf-8")
-_SCRIPTS = {
-    name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8")
-    for name in ("commit", "renew", "start", "finish", "reconcile", "deadletter")
-}
+_NAMES = "commit renew start finish reconcile deadletter repair delete queue_tiles".split()
+_SCRIPTS = {name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8") for name in _NAMES}
 
 
 @dataclass(frozen=True)
@@ -208,8 +228,12 @@ class Queue:
     """All of the farm's Redis operations. One instance per process (thread-safe: redis-py's
     client is a connection pool)."""
 
-    def __init__(self, client: redis.Redis):
+    def __init__(self, client: redis.Redis, scene_grace_ms: int = SCENE_GRACE_MS):
         self.r = client
+        self.scene_grace_ms = scene_grace_ms
+        self._repair = _Script(client, "repair")
+        self._delete = _Script(client, "delete")
+        self._queue_tiles = _Script(client, "queue_tiles")
         self._commit = _Script(client, "commit")
         self._renew = _Script(client, "renew")
         self._start = _Script(client, "start")
@@ -251,7 +275,9 @@ class Queue:
         max_depth: int = 0,
         job_id: str | None = None,
     ) -> str:
-        """Queue every tile of a new job atomically (MULTI/EXEC); the scene must be stored."""
+        """Queue every tile of a new job; the scene must be stored. The tiles go in batches of
+        CREATE_BATCH (no one transaction holds Redis for a huge job), then the record and the
+        listings at once (MULTI/EXEC): no worker or listing sees the job before it is whole."""
         job = job_id or new_job_id()
         rects = tile_grid(width, height, tile_size)
         created = now_s()
@@ -262,13 +288,16 @@ class Queue:
             "tile_size": tile_size, "priority": priority, "revision": 1, "rays": 0,
             "worker_seconds": 0, "spp": spp, "max_depth": max_depth,
         }  # fmt: skip
+        self.r.xgroup_create(k_tiles(job), GROUP, id="0", mkstream=True)
+        for a in range(0, len(rects), CREATE_BATCH):
+            b = min(a + CREATE_BATCH, len(rects))
+            args = [job, 1, scene_hash, width, height, tile_size, a, b]
+            self._queue_tiles(keys=[k_tiles(job)], args=args)
         p = self.r.pipeline(transaction=True)
         p.hset(k_job(job), mapping=record)
         p.zadd(K_JOBS, {job: int(created * 1000)})
-        p.xgroup_create(k_tiles(job), GROUP, id="0", mkstream=True)
-        for t, r in enumerate(rects):
-            p.xadd(k_tiles(job), {"job": job, "rev": 1, "tile": t, "x0": r.x0, "y0": r.y0,
-                                  "x1": r.x1, "y1": r.y1, "scene": scene_hash})  # fmt: skip
+        p.sadd(k_scene_jobs(scene_hash), job)
+        p.persist(k_scene(scene_hash))  # kept again if its last job was just deleted
         p.zadd(K_ACTIVE, {job: priority})
         p.xadd(k_events(job), {"type": "status", "status": "queued", "error": ""},
                maxlen=EVENTS_MAXLEN, approximate=True)  # fmt: skip
@@ -310,18 +339,30 @@ class Queue:
 
     def _finish_job(self, job: str, status: Status, error: str):
         return self._finish(
-            keys=[k_job(job), k_tiles(job), k_events(job), K_EVENTS, K_ACTIVE, K_ASSEMBLE],
+            keys=[
+                k_job(job),
+                k_tiles(job),
+                k_events(job),
+                K_EVENTS,
+                K_ACTIVE,
+                K_ASSEMBLE,
+                K_FINISHED,
+            ],
             args=[job, status.value, repr(now_s()), error],
         )
 
     def delete(self, job: str) -> bool:
-        """Remove a finished job and all its data. False if it is still live or unknown."""
-        rec = self.job(job)
-        if rec is None or rec["status"] in LIVE:
-            return False
-        self.r.delete(k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job))
-        self.r.zrem(K_JOBS, job)
-        return True
+        """Remove a finished job and all its data, and its scene once no job uses it (after
+        scene_grace_ms). False if it is still live or unknown."""
+        scene = _s(self.r.hget(k_job(job), "scene") or "")
+        keys = [k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job), k_scan(job),
+                k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene)]  # fmt: skip
+        return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
+
+    def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
+        """Up to `limit` jobs that finished before the given time (epoch s), oldest first."""
+        ids = self.r.zrangebyscore(K_FINISHED, "-inf", int(finished_before_s * 1000), 0, limit)
+        return [_s(j) for j in ids]
 
     # -- workers: taking, renewing, committing ---------------------------------------------------
     def active_jobs(self, limit: int = 64) -> list[str]:
@@ -369,6 +410,12 @@ class Queue:
                     break
         return None
 
+    def tile_live(self, tile: Tile) -> bool:
+        """Whether the tile's job is still live at the tile's revision (not cancelled, failed,
+        deleted or re-run): a worker rendering it stops when not."""
+        status, rev = self.r.hmget(k_job(tile.job), "status", "revision")
+        return status is not None and _s(status) in LIVE and _s(rev or "") == str(tile.rev)
+
     def renew(self, tile: Tile, consumer: str) -> bool:
         """Reset our lease on the tile; False when it is no longer ours."""
         return bool(self._renew(keys=[k_tiles(tile.job)], args=[tile.entry, consumer]))
@@ -411,16 +458,30 @@ class Queue:
         """Give up on a tile: record it, fail its job (the other jobs go on)."""
         self._deadletter(
             keys=[k_job(tile.job), k_tiles(tile.job), k_events(tile.job), K_EVENTS, K_ACTIVE,
-                  K_ASSEMBLE, K_DEAD, K_STATS],
+                  K_ASSEMBLE, K_DEAD, K_STATS, K_FINISHED],
             args=[tile.job, tile.entry, tile.tile, tile.deliveries, consumer, repr(now_s()),
                   error],
         )  # fmt: skip
 
     # -- the service's side: reconciling and assembling -----------------------------------------
-    def reconcile(self, job: str) -> int:
-        """Re-queue tiles neither committed nor queued; hand complete jobs to the assembler."""
-        return int(self._reconcile(keys=[k_job(job), k_done(job), k_tiles(job), K_ASSEMBLE,
-                                         K_WAKE], args=[job]))  # fmt: skip
+    def reconcile(self, job: str, batch: int = RECONCILE_BATCH) -> int:
+        """Re-queue tiles neither committed nor queued; hand complete jobs to the assembler.
+        Looks at no more than `batch` tiles: a huge job's pass goes on at the next call."""
+        return self.reconcile_step(job, batch)[0]
+
+    def reconcile_step(self, job: str, batch: int = RECONCILE_BATCH) -> tuple[int, int]:
+        """reconcile's (tiles re-queued, stream entries and tile indices examined)."""
+        keys = [k_job(job), k_done(job), k_tiles(job), K_ASSEMBLE, K_WAKE, k_scan(job),
+                k_seen(job)]  # fmt: skip
+        added, examined = self._reconcile(keys=keys, args=[job, batch])
+        return int(added), int(examined)
+
+    def uncommit_missing(self, job: str, tiles: list[int]) -> int:
+        """Un-commit the given tiles of a live job whose pixels are not stored (the job is live
+        and incomplete again; reconcile re-queues them). Returns how many were."""
+        keys = [k_job(job), k_done(job), k_pixels(job), K_ASSEMBLE, K_ACTIVE]
+        return sum(int(self._repair(keys=keys, args=[job, *tiles[a : a + SCAN_COUNT]]))
+                   for a in range(0, len(tiles), SCAN_COUNT))  # fmt: skip
 
     def reconcile_all(self) -> int:
         return sum(self.reconcile(j) for j in self.active_jobs(limit=ALL_JOBS))
@@ -446,10 +507,14 @@ class Queue:
         return last_id
 
     def tile_pixels(self, job: str) -> dict[int, bytes]:
-        return {int(k): v for k, v in self.r.hgetall(k_pixels(job)).items()}
+        """Every stored tile, read in HSCAN steps (no one command copies a huge job's hash)."""
+        return {int(k): v for k, v in self.r.hscan_iter(k_pixels(job), count=SCAN_COUNT)}
 
     def committed_tiles(self, job: str) -> set[int]:
-        return {int(t) for t in self.r.smembers(k_done(job))}
+        return {int(t) for t in self.r.sscan_iter(k_done(job), count=SCAN_COUNT)}
+
+    def committed_count(self, job: str) -> int:
+        return int(self.r.scard(k_done(job)))
 
     # -- heartbeats -----------------------------------------------------------------------------
     def heartbeat(self, worker: str, info: dict, ttl_s: float) -> None:

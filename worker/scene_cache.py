@@ -1,8 +1,13 @@
-"""Built scenes, per worker process: each job's World (its Embree BVH) is built once."""
+"""Built scenes, per worker process: each job's World (its Embree BVH) is built once.
+
+The uploaded files a scene needs are written under the cache's own temp folder while it is
+cached: an evicted scene's files go with it, and close() (the worker's exit) removes the folder,
+so a worker never keeps more than `capacity` scenes' files on disk."""
 
 from __future__ import annotations
 
 import hashlib
+import shutil
 import tempfile
 from collections import OrderedDict
 from pathlib import Path, PurePosixPath
@@ -40,12 +45,25 @@ class SceneCache:
             self._worlds.move_to_end(scene_hash)
             return world
         doc, assets = self.queue.get_scene(scene_hash)
-        folder = self.root / hashlib.sha256(scene_hash.encode()).hexdigest()[:16]
+        folder = self._folder(scene_hash)
         folder.mkdir(parents=True, exist_ok=True)
-        write_assets(folder, assets)
-        world = World(load_scene(doc.encode(), base_dir=folder))
+        try:
+            write_assets(folder, assets)
+            world = World(load_scene(doc.encode(), base_dir=folder))
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
         self.builds += 1
         self._worlds[scene_hash] = world
         while len(self._worlds) > self.capacity:
-            self._worlds.popitem(last=False)
+            old, _ = self._worlds.popitem(last=False)
+            shutil.rmtree(self._folder(old), ignore_errors=True)
         return world
+
+    def _folder(self, scene_hash: str) -> Path:
+        return self.root / hashlib.sha256(scene_hash.encode()).hexdigest()[:16]
+
+    def close(self) -> None:
+        """Forget every scene and remove the cache's folder."""
+        self._worlds.clear()
+        shutil.rmtree(self.root, ignore_errors=True)

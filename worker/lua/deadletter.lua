@@ -1,6 +1,6 @@
 -- Give up on a tile: acknowledge it, record it in the dead-letter stream, and fail its job if
 -- the job is still live (the other jobs go on).
-local job_key, tiles, events, farm_events, active, assemble, dead, stats = unpack(KEYS)
+local job_key, tiles, events, farm_events, active, assemble, dead, stats, finished = unpack(KEYS)
 local job, entry, tile, deliveries, consumer, now, err = unpack(ARGS)
 
 pcall(redis.call, 'XACK', tiles, GROUP, entry)
@@ -13,6 +13,7 @@ if status == 'queued' or status == 'rendering' then
   status_event(job_key, events, farm_events, job, 'failed', now, err)
   redis.call('ZREM', active, job)
   redis.call('SREM', assemble, job)
-  redis.call('DEL', tiles)
+  redis.call('ZADD', finished, math.floor(tonumber(now) * 1000), job)
+  redis.call('UNLINK', tiles)
 end
 return 1
