@@ -253,7 +253,10 @@ class Worker:
         while not self._stop.wait(self.cfg.heartbeat_s):
             try:
                 self._beat()
-            except Exception:  # Redis restarting: keep trying; the lease may lapse meanwhile
+            except redis.RedisError as exc:  # keep trying; the lease may lapse meanwhile
+                log.warning("heartbeat failed: %s (%s: %s)", redis_trouble(exc),
+                            type(exc).__name__, exc)  # fmt: skip
+            except Exception:
                 log.warning("heartbeat failed", exc_info=True)
 
 
