@@ -7,7 +7,6 @@ import json
 import logging
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -105,6 +104,8 @@ def cmd_serve(args) -> int:
 def cmd_up(args) -> int:
     from worker.redis_server import RedisServer
 
+    from .supervise import Supervisor
+
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     data = Path(args.data).absolute()
     data.mkdir(parents=True, exist_ok=True)
@@ -115,49 +116,42 @@ def cmd_up(args) -> int:
     os.environ.setdefault("RAYFARM_DATA", str(data / "images"))
     server = _server(args.host, args.port)
     api = threading.Thread(target=server.run, name="api", daemon=True)
-    workers: list[subprocess.Popen] = []
-    stopping = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    env = {**os.environ, "RAYFARM_LEASE_MS": str(args.lease_ms)}
+    # the supervisor restarts dead workers and a dead Redis, and stops them all at the end
+    farm = Supervisor([sys.executable, "-m", "service.cli", "worker"], max(0, args.workers), env,
+                      redis_srv)  # fmt: skip
+    signal.signal(signal.SIGTERM, _interrupt)  # SIGTERM stops the farm as Ctrl-C does
     try:
         # Workers need only Redis: start them first, so they warm up while the API does, and so
         # a healthy API means every process of the farm exists.
-        env = {**os.environ, "RAYFARM_LEASE_MS": str(args.lease_ms)}
-        for _ in range(max(0, args.workers)):
-            workers.append(subprocess.Popen([sys.executable, "-m", "service.cli", "worker"],
-                                            env=env))  # fmt: skip
+        farm.start()
         api.start()
         base = f"http://{args.host}:{args.port}"
         _wait_healthy(base, timeout=30)
         where = f"Redis {redis_srv.url} (data in {data / 'redis'})" if redis_srv else "REDIS_URL"
-        print(f"rayfarm is up: dashboard {base}/  ({len(workers)} workers, {where})", flush=True)
+        print(f"rayfarm is up: dashboard {base}/  ({len(farm.slots)} workers, {where})", flush=True)
         if args.submit:
             out = Path(args.output) if args.output else None
             code = submit(args.submit, base, wait=True, output=out)
             if args.exit_when_done:
                 return code
         print("Press Ctrl-C to stop.", flush=True)
-        while not stopping.is_set():
-            stopping.wait(0.5)
-            for p in workers:
-                if p.poll() is not None:
-                    print(f"worker pid {p.pid} exited ({p.returncode})", file=sys.stderr)
-                    workers.remove(p)
+        threading.Event().wait()
     except KeyboardInterrupt:
         pass
     finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # stopping: a second signal cannot cut it
+            signal.signal(sig, signal.SIG_IGN)
         print("stopping the farm...", file=sys.stderr, flush=True)
-        for p in workers:
-            p.send_signal(signal.SIGTERM)
-        for p in workers:
-            try:
-                p.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                p.kill()
         server.should_exit = True
-        api.join(timeout=10)
-        if redis_srv is not None:
-            redis_srv.stop()
+        if api.ident:
+            api.join(timeout=10)
+        farm.stop()  # the workers finish their tiles, then Redis stops
     return 0
+
+
+def _interrupt(*_args) -> None:
+    raise KeyboardInterrupt
 
 
 def _wait_healthy(base: str, timeout: float) -> None:

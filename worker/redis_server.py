@@ -35,6 +35,7 @@ __all__ = [
     "RedisServer",
     "RedisServerError",
     "bundled_redis_server",
+    "die_with_parent",
     "find_redis_server",
     "free_port",
     "server_version",
@@ -100,7 +101,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _die_with_parent():
+def die_with_parent():
     """A preexec_fn: the child gets SIGTERM when its parent dies (Linux PR_SET_PDEATHSIG)."""
     parent = os.getpid()  # taken in the parent, before the fork
 
@@ -214,7 +215,7 @@ class RedisServer:
                 stdin=subprocess.DEVNULL,
                 stdout=log,
                 stderr=log,
-                preexec_fn=_die_with_parent() if sys.platform.startswith("linux") else None,
+                preexec_fn=die_with_parent() if sys.platform.startswith("linux") else None,
             )
         deadline = time.monotonic() + timeout
         while True:
