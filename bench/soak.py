@@ -39,6 +39,7 @@ import httpx
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from worker.queue import SCENE_GRACE_MS  # noqa: E402
 from worker.redis_server import RedisServer, free_port  # noqa: E402
 
 RAYFARM = [sys.executable, "-m", "service.cli"]
@@ -139,7 +140,12 @@ def main(argv: list[str] | None = None) -> int:
                     res = c.delete(f"/jobs/{job}")
                     if res.status_code not in (200, 204):
                         raise RuntimeError(f"DELETE {job}: {res.status_code} {res.text}")
-            time.sleep(2.0)  # the assembler's and reconciler's passes see the deletions
+            # a deleted job's scene expires SCENE_GRACE_MS after its last job goes (a submit of
+            # the same scene meanwhile keeps it): wait for that, and the farm's next passes
+            deadline = time.monotonic() + SCENE_GRACE_MS / 1000 + 30
+            while time.monotonic() < deadline and any(r.scan_iter("rf:scene:*", count=1000)):
+                time.sleep(1.0)
+            time.sleep(2.0)
             keys1, mem1 = snapshot(r)
         finally:
             for p in procs:
