@@ -22,11 +22,12 @@ from redis.retry import Retry
 from worker.queue import Queue
 
 from .assembler import Assembler, start_assembler
-from .handlers import install_error_handlers
+from .handlers import install_error_handlers, install_error_schema
 from .metrics import metrics_registry
 from .previews import PreviewCache
-from .routes import dashboard, events, health, images, jobs, workers
+from .routes import dashboard, events, health, images, jobs, limits, workers
 from .settings import Settings, get_settings
+from .timeouts import BodyTimeout
 
 log = logging.getLogger("rayfarm.service")
 API = "/api/v1"
@@ -80,7 +81,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings or get_settings()
     install_error_handlers(app)
-    for module in (jobs, images, events, workers):
+    install_error_schema(app)
+    app.add_middleware(BodyTimeout, timeout_s=app.state.settings.body_timeout_s)
+    for module in (jobs, images, events, workers, limits):
         app.include_router(module.router, prefix=API)
     app.include_router(health.router)
     app.include_router(health.router, prefix=API, include_in_schema=False)

@@ -84,13 +84,16 @@ def _server(host: str, port: int):
 
     from service.app import create_app
     from service.settings import get_settings
+    from service.timeouts import server_options
 
+    settings = get_settings()
     config = uvicorn.Config(
-        create_app(get_settings()),
+        create_app(settings),
         host=host,
         port=port,
         log_level="warning",
         timeout_graceful_shutdown=2,
+        **server_options(settings.header_timeout_s),  # slow clients: service/timeouts.py
     )  # open SSE streams must not hold Ctrl-C
     return uvicorn.Server(config)
 

@@ -7,6 +7,10 @@ from __future__ import annotations
 
 from typing import Any
 
+from worker.queue import valid_job_id
+
+SHOWN_ID = 64  # an id is quoted in a 404 up to this many characters
+
 
 class ApiError(Exception):
     """An error answered with `status_code` and a JSON body saying what is wrong and where."""
@@ -29,11 +33,16 @@ class ApiError(Exception):
 
 
 def not_found(what: str, ident: str) -> ApiError:
-    return ApiError(404, f"no {what} {ident!r}", [{"loc": "path.id", "msg": "not found"}])
+    shown = ident if len(ident) <= SHOWN_ID else ident[:SHOWN_ID] + "..."
+    return ApiError(404, f"no {what} {shown!r}", [{"loc": "path.id", "msg": "not found"}])
 
 
 def job_or_404(queue: Any, job_id: str) -> dict:
-    """The job's record (worker.queue.Queue.job), or the 404 that names it."""
+    """The job's record (worker.queue.Queue.job), or the 404 that names it. An id that is not a
+    well-formed job id is a 404 before it comes near Redis (a key name made of it could be
+    another key's: 'abc:pixels')."""
+    if not valid_job_id(job_id):
+        raise not_found("job", job_id)
     rec = queue.job(job_id)
     if rec is None:
         raise not_found("job", job_id)

@@ -22,6 +22,15 @@ ENV = {
     "RAYFARM_MAX_ZIP_ENTRIES": "max_zip_entries",
     "RAYFARM_DEFAULT_TILE": "default_tile",
     "RAYFARM_ASSEMBLER": "assembler",
+    # what one job may cost (service/limits.py), and how long a slow client may take
+    "RAYFARM_MAX_PIXELS": "max_pixels",
+    "RAYFARM_MAX_TILES": "max_tiles",
+    "RAYFARM_MAX_SPP": "max_spp",
+    "RAYFARM_MAX_DEPTH": "max_depth",
+    "RAYFARM_MAX_SAMPLES": "max_samples",
+    "RAYFARM_MAX_LIVE_JOBS": "max_live_jobs",
+    "RAYFARM_HEADER_TIMEOUT_S": "header_timeout_s",
+    "RAYFARM_BODY_TIMEOUT_S": "body_timeout_s",
 }
 
 
@@ -40,6 +49,18 @@ class Settings(BaseModel):
     assemble_interval_s: float = Field(0.25, gt=0)  # assembler's longest wait (wake-ups end it)
     reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles
     keepalive_s: float = Field(15.0, gt=0)  # SSE comment line period
+    # -- limits: checked at submission, before anything is stored (defaults far above what a
+    # one-machine farm meets in normal use; GET /api/v1/limits shows them)
+    max_pixels: int = Field(8192 * 8192, ge=1)  # width x height
+    max_tiles: int = Field(65_536, ge=1)  # tiles of one job at its tile size
+    max_spp: int = Field(4096, ge=1)  # image.spp, and image.adaptive.max_spp
+    max_depth: int = Field(64, ge=0)  # image.max_depth (the scene model itself has no bound)
+    max_samples: int = Field(1 << 34, ge=1)  # pixels x samples per pixel (max_spp if adaptive)
+    # live (queued or rendering) jobs: "per user" in the contract; there are no users yet, so
+    # this counts the farm's live jobs
+    max_live_jobs: int = Field(1000, ge=1)
+    header_timeout_s: float = Field(10.0, gt=0)  # a request's head must arrive within this
+    body_timeout_s: float = Field(30.0, gt=0)  # longest wait for the next chunk of a body
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:

@@ -18,15 +18,18 @@ import anyio.to_thread
 
 from worker.queue import FINISHED, Queue
 
-_STREAM_ID = re.compile(r"^\d+-\d+$")
+_STREAM_ID = re.compile(r"(\d{1,20})-(\d{1,20})")  # a Redis stream id: two 64-bit integers
+U64 = 1 << 64
 FINAL = {s.value for s in FINISHED}
 DRAIN_MS = 1  # XREAD BLOCK 0 would wait forever; 1 ms is "whatever is there now"
 
 
 def valid_last_id(value: str | None) -> str | None:
-    """A Last-Event-ID that is a Redis stream id, else None (start from the beginning)."""
-    value = (value or "").strip()
-    return value if _STREAM_ID.match(value) else None
+    """A Last-Event-ID that is a Redis stream id ('ms-seq', each below 2**64), else None."""
+    m = _STREAM_ID.fullmatch((value or "").strip())
+    if m is None or int(m[1]) >= U64 or int(m[2]) >= U64:
+        return None
+    return m[0]
 
 
 def format_event(event_id: str, fields: dict[str, str]) -> tuple[str, str]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -21,6 +22,8 @@ from worker import scene_cache
 from worker.queue import Queue
 
 from .errors import ApiError, error_at
+from .limits import check_cost, check_live_jobs
+from .settings import Settings
 from .uploads import JobOptions, Upload
 
 log = logging.getLogger("rayfarm.service")
@@ -68,13 +71,48 @@ def _load(upload: Upload, workdir: Path, base: Path) -> Scene:
         raise
 
 
-def check_scene(upload: Upload, workdir: Path) -> CheckedScene:
-    """Validate the upload fully (see the module docstring) using the empty folder workdir."""
+def _scrub(exc: ApiError, workdir: Path) -> ApiError:
+    """The error without the server's temp folder in its messages: a file under the upload is
+    named by its relative path ('mesh file meshes/a.obj ...')."""
+    base = workdir.resolve() / "files"
+    folders = [(f"{base}/", ""), (str(base), "."), (str(workdir.resolve()), "upload"),
+               (str(workdir), "upload")]  # fmt: skip
+
+    def clean(text: str) -> str:
+        for folder, shown in folders:
+            text = text.replace(folder, shown)
+        return text
+
+    exc.detail = clean(exc.detail)
+    exc.errors = [{**e, "msg": clean(str(e.get("msg", "")))} for e in exc.errors]
+    return exc
+
+
+def check_scene(
+    upload: Upload, workdir: Path, cost: Callable[[Scene], None] | None = None
+) -> CheckedScene:
+    """Validate the upload fully (see the module docstring) using the empty folder workdir;
+    `cost` (which raises ApiError) sees the scene first, before any mesh is read. No error
+    message shows workdir."""
+    try:
+        return _check_scene(upload, workdir, cost)
+    except ApiError as exc:
+        raise _scrub(exc, workdir) from None
+
+
+def _check_scene(
+    upload: Upload, workdir: Path, cost: Callable[[Scene], None] | None
+) -> CheckedScene:
     base = workdir.resolve() / "files"
     base.mkdir()
     write_assets(base, upload.assets)
     try:
         scene = _load(upload, workdir, base)
+    except SceneError as exc:
+        raise _invalid(upload.doc_name, exc.errors) from None
+    if cost is not None:
+        cost(scene)
+    try:
         files = mesh_files(scene)
     except SceneError as exc:
         raise _invalid(upload.doc_name, exc.errors) from None
@@ -104,10 +142,14 @@ def check_scene(upload: Upload, workdir: Path) -> CheckedScene:
     return CheckedScene(scene, digest, canonical_json(scene).decode(), used)
 
 
-def submit_job(queue: Queue, upload: Upload, options: JobOptions) -> str:
-    """Validate, store the scene, create the job; returns the job id. Blocking: run in a thread."""
+def submit_job(queue: Queue, upload: Upload, options: JobOptions, settings: Settings) -> str:
+    """Validate (the scene, and its cost against the settings' limits), store the scene, create
+    the job; returns the job id. Nothing is stored on any error. Blocking: run in a thread."""
+    check_live_jobs(len(queue.active_jobs(limit=settings.max_live_jobs)), settings)
     with tempfile.TemporaryDirectory(prefix="rayfarm-upload-") as tmp:
-        checked = check_scene(upload, Path(tmp))
+        checked = check_scene(
+            upload, Path(tmp), lambda scene: check_cost(scene, options.tile_size, settings)
+        )
     image = checked.scene.image
     name = options.name or (PurePosixPath(upload.doc_name).stem if upload.doc_name != "document"
                             else "")  # fmt: skip

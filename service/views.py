@@ -73,6 +73,21 @@ class ErrorBody(BaseModel):
     errors: list[ErrorItem] = []
 
 
+class Limits(BaseModel):
+    jobs: dict[str, int] = Field(
+        description="what one job may cost: max_pixels (width x height), max_tiles, max_spp "
+        "(image.spp or image.adaptive.max_spp), max_depth, max_samples (pixels x samples), "
+        "max_live_jobs (queued or rendering, farm-wide)"
+    )
+    uploads: dict[str, int] = Field(
+        description="max_upload_bytes (the body), max_unpacked_bytes (a zip), max_zip_entries"
+    )
+    timeouts: dict[str, float] = Field(
+        description="header_timeout_s (a request's head), body_timeout_s (between body chunks)"
+    )
+    fields: dict[str, list[int]] = Field(description="the [min, max] of tile_size and priority")
+
+
 def iso(ts: float | None) -> str | None:
     """Epoch seconds → ISO 8601 UTC ('2025-01-31T12:00:00.000Z'), None stays None."""
     if ts is None:

@@ -39,6 +39,7 @@ caps) are defined here and passed in with every call, never written in the Lua.
 from __future__ import annotations
 
 import json
+import re
 import secrets
 import time
 from dataclasses import dataclass
@@ -166,8 +167,16 @@ def now_s() -> float:
     return time.time()
 
 
+JOB_ID = re.compile(r"[0-9a-f]{12}")  # new_job_id's format: 6 random bytes as lowercase hex
+
+
 def new_job_id() -> str:
     return secrets.token_hex(6)
+
+
+def valid_job_id(value: str) -> bool:
+    """Whether a client's string is a well-formed job id (only such strings go into key names)."""
+    return isinstance(value, str) and JOB_ID.fullmatch(value) is not None
 
 
 # -- tile pixels: the one codec of rf:job:{id}:pixels ---------------------------------------------

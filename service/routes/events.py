@@ -9,7 +9,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from ..deps import LimiterDep, QueueDep, SettingsDep
-from ..errors import job_or_404
+from ..errors import error_at, job_or_404
 from ..sse import farm_events, job_events, valid_last_id
 from ..views import ErrorBody
 
@@ -28,19 +28,25 @@ def resume_from(
     ] = None,
 ) -> str | None:
     """Where a stream starts: after the Last-Event-ID header's id, else ?last_event_id=, else
-    from the first event (ids that are not Redis stream ids are ignored)."""
-    return valid_last_id(last_event_id) or valid_last_id(after)
+    from the first event. An id that is not a Redis stream id ('ms-seq') is a 422 naming it."""
+    for loc, value in (("header.Last-Event-ID", last_event_id), ("query.last_event_id", after)):
+        if value is not None and value.strip():
+            if valid_last_id(value) is None:
+                raise error_at(422, loc, "not an event id (expected 'ms-seq', as sent in id:)")
+            return valid_last_id(value)
+    return None
 
 
 ResumeDep = Annotated[str | None, Depends(resume_from)]
 SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
+BAD_ID = {"model": ErrorBody, "description": "a malformed Last-Event-ID or last_event_id"}
 STREAM = {"content": {"text/event-stream": {}}, "description": "an SSE stream"}
 
 
 @router.get(
     "/jobs/{job_id}/events",
     response_class=StreamingResponse,
-    responses={200: STREAM, 404: {"model": ErrorBody, "description": "no such job"}},
+    responses={200: STREAM, 404: {"model": ErrorBody, "description": "no such job"}, 422: BAD_ID},
     summary="A job's events: `tile` per finished tile, `status` per status change",
 )
 async def job_event_stream(
@@ -62,7 +68,7 @@ async def job_event_stream(
 @router.get(
     "/events",
     response_class=StreamingResponse,
-    responses={200: STREAM},
+    responses={200: STREAM, 422: BAD_ID},
     summary="The farm's events: `status` (with `job`) whenever a job's status changes",
 )
 async def farm_event_stream(

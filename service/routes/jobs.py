@@ -39,6 +39,7 @@ LOW, HIGH = PRIORITY
 
 router = APIRouter(tags=["jobs"])
 MAX_FIELDS = 16  # plain (non-file) form fields: tile_size, priority, name, scene
+MAX_OFFSET = 1 << 31  # ?offset= (Redis takes 64-bit ranges: a bigger one was a 500)
 DRAIN_CAP = 64 << 20  # after an early 4xx, read (and drop) this much more so the client sees it
 ERRORS = {
     code: {"model": ErrorBody, "description": text}
@@ -48,7 +49,12 @@ ERRORS = {
         (409, "the job's state does not allow this"),
         (413, "the body, or the unpacked zip, is too large"),
         (415, "unsupported content type or scene format"),
-        (422, "invalid scene or fields; `errors` lists each problem's location"),
+        (408, "the body did not arrive in time (body_timeout_s between chunks)"),
+        (
+            422,
+            "invalid scene or fields, or a job past a limit (GET /limits); `errors` lists "
+            "each problem's location",
+        ),
     ]
 }
 UPLOAD_BODY = {
@@ -169,7 +175,7 @@ async def create_job(
     query = {"tile_size": tile_size, "priority": priority, "name": name}
     options = parse_options(query | {k: v for k, v in fields.items() if v.strip()},
                             settings.default_tile)  # fmt: skip
-    job = await run_in_threadpool(submit_job, queue, upload, options)
+    job = await run_in_threadpool(submit_job, queue, upload, options, settings)
     rec = await run_in_threadpool(queue.job, job)
     response.headers["Location"] = f"/api/v1/jobs/{job}"
     return job_view(rec)
@@ -179,7 +185,7 @@ async def create_job(
 def list_jobs(
     queue: QueueDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> list[dict]:
     out = []
     for job in queue.job_ids(offset=offset, limit=limit):
