@@ -19,7 +19,13 @@ from .loaders.nff import looks_like_nff, parse_nff_located
 from .scene import OBJECT_TYPES, Scene, raw_polygon_issues
 from .scene_errors import SceneError, convert_errors
 
-__all__ = ["load_scene"]
+__all__ = ["MAX_DEPTH", "MAX_DOCUMENT_BYTES", "MAX_INT_DIGITS", "load_scene"]
+
+# Bounds on a document's shape, so that no document costs more than its size to read: a scene is
+# a few levels deep (objects.3.vertices.2.0 is 5), its integers are image sizes and counts.
+MAX_DOCUMENT_BYTES = 64 << 20  # a JSON/YAML/NFF text (the API's upload limit is the same)
+MAX_DEPTH = 64  # nested lists/mappings
+MAX_INT_DIGITS = 64  # an integer literal's digits (Python refuses int<->str past 4300 digits)
 
 
 # -- parsing ---------------------------------------------------------------------------------------
@@ -30,6 +36,32 @@ def _yaml_loader() -> type:
     import yaml
 
     class YamlLoader(yaml.SafeLoader):
+        """Anchors and aliases (&a, *a) are refused: a scene never needs them, and aliases of
+        aliases expand exponentially (an 820-byte 'billion laughs' built 766 MB); nesting is
+        bounded by MAX_DEPTH while composing, before anything is built."""
+
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            event = self.peek_event()
+            if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None):
+                raise yaml.composer.ComposerError(
+                    None, None, "anchors and aliases (& and *) are not allowed in a scene",
+                    event.start_mark,
+                )  # fmt: skip
+            self._depth = getattr(self, "_depth", 0) + 1
+            try:
+                if self._depth > MAX_DEPTH:
+                    raise yaml.composer.ComposerError(
+                        None, None, f"nested more than {MAX_DEPTH} levels deep", event.start_mark
+                    )
+                return super().compose_node(parent, index)
+            finally:
+                self._depth -= 1
+
+        def construct_yaml_int(self, node: yaml.ScalarNode) -> Any:
+            if sum(c.isdigit() for c in node.value) > MAX_INT_DIGITS:
+                return _HugeInt(node.value)
+            return super().construct_yaml_int(node)
+
         def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
             seen: set[str] = set()
             for key_node, _ in node.value:
@@ -44,6 +76,7 @@ def _yaml_loader() -> type:
                     seen.add(key_node.value)
             return super().construct_mapping(node, deep=deep)
 
+    YamlLoader.add_constructor("tag:yaml.org,2002:int", YamlLoader.construct_yaml_int)
     YamlLoader.add_implicit_resolver(
         "tag:yaml.org,2002:float",
         re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
@@ -54,6 +87,33 @@ def _yaml_loader() -> type:
 
 class _DuplicateKey(ValueError):
     pass
+
+
+class _HugeInt(str):
+    """An integer literal with more than MAX_INT_DIGITS digits, kept as its text until the
+    document's walk (_check_shape) reports it at its field."""
+
+
+def _json_int(text: str) -> int | _HugeInt:
+    return _HugeInt(text) if len(text.lstrip("-")) > MAX_INT_DIGITS else int(text)
+
+
+def _check_shape(data: Any, name: str) -> None:
+    """Raise SceneError at the first value nested deeper than MAX_DEPTH or integer longer than
+    MAX_INT_DIGITS digits (walked without recursion)."""
+    stack: list[tuple[Any, tuple, int]] = [(data, (), 0)]
+    while stack:
+        value, loc, depth = stack.pop()
+        if isinstance(value, _HugeInt):
+            where = ".".join(map(str, loc)) or name
+            raise SceneError.at(where, f"an integer of {len(value.lstrip('+-'))} digits: at "
+                                       f"most {MAX_INT_DIGITS} are allowed")  # fmt: skip
+        if isinstance(value, Mapping | list):
+            if depth >= MAX_DEPTH:
+                where = ".".join(map(str, loc)) or name
+                raise SceneError.at(where, f"nested more than {MAX_DEPTH} levels deep")
+            items = value.items() if isinstance(value, Mapping) else enumerate(value)
+            stack.extend((v, (*loc, k), depth + 1) for k, v in items)
 
 
 def _json_pairs(pairs: list[tuple[str, Any]]) -> dict:
@@ -67,7 +127,11 @@ def _json_pairs(pairs: list[tuple[str, Any]]) -> dict:
 
 def _parse_json(text: str, name: str) -> Any:
     try:
-        return json.loads(text, object_pairs_hook=_json_pairs)
+        return json.loads(text, object_pairs_hook=_json_pairs, parse_int=_json_int)
+    except RecursionError:  # nesting past Python's stack; MAX_DEPTH is checked after parsing
+        raise SceneError.at(
+            name, f"invalid JSON: nested more than {MAX_DEPTH} levels deep"
+        ) from None
     except json.JSONDecodeError as exc:
         raise SceneError.at(
             name, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
@@ -88,6 +152,12 @@ def _parse_yaml(text: str, name: str) -> Any:
         raise SceneError.at(name, f"invalid YAML{where}: {what}") from None
     except yaml.YAMLError as exc:
         raise SceneError.at(name, f"invalid YAML: {exc}") from None
+    except RecursionError:
+        raise SceneError.at(
+            name, f"invalid YAML: nested more than {MAX_DEPTH} levels deep"
+        ) from None
+    except ValueError as exc:  # e.g. a constructor's float('...') or a timestamp out of range
+        raise SceneError.at(name, f"invalid YAML: {exc}") from None
 
 
 def _parse_text(text: str, kind: str | None, name: str) -> Any:
@@ -107,6 +177,8 @@ def _parse_text(text: str, kind: str | None, name: str) -> Any:
 
 
 def _decode(data: bytes, name: str) -> str:
+    if len(data) > MAX_DOCUMENT_BYTES:
+        raise SceneError.at(name, f"the document is larger than {MAX_DOCUMENT_BYTES:,} bytes")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -149,10 +221,16 @@ def load_scene(
 
     def parse(text: str, text_kind: str | None) -> Any:
         nonlocal relocate
+        if len(text) > MAX_DOCUMENT_BYTES:
+            raise SceneError.at(
+                name, f"the document is longer than {MAX_DOCUMENT_BYTES:,} characters"
+            )
         if text_kind == "nff" or (text_kind is None and looks_like_nff(text)):
             doc, relocate = parse_nff_located(text, name)
             return doc
-        return _parse_text(text, text_kind, name)
+        doc = _parse_text(text, text_kind, name)
+        _check_shape(doc, name)
+        return doc
 
     def nff_path(s: str) -> bool:
         return "\n" not in s and s.strip().lower().endswith(".nff")
