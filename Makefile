@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: run test lint browser bench clean
+.PHONY: run test lint browser bench clean fuzz
 
 # pip install -e also compiles the hits stage (setup.py: tracer/native/kernel.c -> _kernel.so, in
 # place; it fails naming the fix where there is no C compiler), so a kernel.c edit reinstalls.
@@ -38,6 +38,14 @@ browser:
 
 test: lint browser
 	$(BIN)/python -m pytest -q
+
+# Longer fuzzing than make test's: the scene, NFF and upload parsers (hypothesis) and the API
+# against its own /openapi.json (schemathesis). FUZZ_EXAMPLES per parser test; requests in all.
+FUZZ_EXAMPLES ?= 20000
+fuzz: $(STAMP)
+	RAYFARM_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) SCHEMATHESIS_EXAMPLES=$(FUZZ_EXAMPLES) \
+		$(BIN)/python -m pytest -q tests/tracer/test_fuzz_loaders.py \
+		tests/service/test_fuzz_uploads.py tests/service/test_schemathesis.py
 
 # Speed figures, each measured side by side in one run (results: docs/benchmarks.md)
 bench: $(STAMP)
