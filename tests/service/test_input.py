@@ -228,6 +228,30 @@ def test_the_documented_422_is_the_body_sent(api, server):
     assert body["errors"] == [{"loc": "query.limit", "msg": body["errors"][0]["msg"]}]
 
 
+BOMB = ('l0: &l0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n'
+        + "".join(f"l{i}: &l{i} [{','.join([f'*l{i - 1}'] * 9)}]\n" for i in range(1, 9))
+        + "lights: *l8\n").encode()  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("body", "ctype", "loc", "words"),
+    [
+        (BOMB, "application/yaml", "document", "anchors and aliases"),
+        (b"[" * 100_000 + b"]" * 100_000, "application/json", "document", "nested more than"),
+        (json.dumps(doc()).replace('"width": 16', '"width": ' + "9" * 5000).encode(),
+         "application/yaml", "image.width", "an integer of 5000 digits"),
+    ],
+)  # fmt: skip
+def test_documents_that_cost_more_than_their_size_are_422(api, redis_client, body, ctype, loc,
+                                                           words):  # fmt: skip
+    """The audit's alias bomb cost the API 11 s and 766 MB; JSON 10^5 deep and 5,000-digit
+    integers were 500s."""
+    r = api.post("/jobs", content=body, headers={"Content-Type": ctype})
+    assert r.status_code == 422, r.text[:300]
+    assert r.json()["errors"][0]["loc"] == loc and words in r.json()["errors"][0]["msg"]
+    assert redis_client.dbsize() == 0
+
+
 # -- finding 9: slow clients -------------------------------------------------------------------
 def _read_all(sock: socket.socket) -> bytes:
     out = b""
