@@ -4,12 +4,14 @@ is closed), and a body must keep coming, each chunk within `body_timeout_s` of t
 uvicorn has neither: it waits for a request head for ever (its keep-alive timeout only runs
 between requests), and an app's `receive()` waits for ever for a half-sent body. So the head is
 timed in the h11 protocol (`TimedH11Protocol`, also bounding a head's size with h11's
-`max_incomplete_event_size`), the body in an ASGI middleware (`BodyTimeout`).
+`max_incomplete_event_size`, and answering a bad head in JSON), the body in an ASGI middleware
+(`BodyTimeout`).
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 from typing import Any
 
 import anyio
@@ -52,6 +54,17 @@ class TimedH11Protocol(H11Protocol):
         if self._head_timer is not None:
             self._head_timer.cancel()
             self._head_timer = None
+
+    def send_400_response(self, msg: str) -> None:
+        """uvicorn's answer to a malformed or oversized head, in the API's JSON error shape
+        (uvicorn sends text/plain)."""
+        error = {"detail": f"bad request: {msg}", "errors": [{"loc": "request", "msg": msg}]}
+        body = json.dumps(error).encode()
+        headers = [(b"content-type", b"application/json"), (b"connection", b"close")]
+        for event in (h11.Response(status_code=400, headers=headers, reason=b"Bad Request"),
+                      h11.Data(data=body), h11.EndOfMessage()):  # fmt: skip
+            self.transport.write(self.conn.send(event))
+        self.transport.close()
 
     def _head_late(self) -> None:
         self._head_timer = None

@@ -297,6 +297,12 @@ def test_rayfarm_serve_closes_a_connection_whose_head_never_ends(redis_server, t
             slow.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")  # and never the blank line
             assert _read_all(slow) == b""  # closed by the server, not by our 30 s timeout
             assert _read_all(idle) == b""
+        with socket.create_connection(("127.0.0.1", port), timeout=30) as big:
+            big.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 70_000)
+            answer = _read_all(big)  # a head past 64 KiB: a 400 in the JSON error shape
+        head, _, body = answer.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 400") and b"application/json" in head, answer[:300]
+        assert json.loads(body)["errors"][0]["loc"] == "request"
         with httpx.Client(base_url=url) as client:  # keep-alive requests in a row still work
             assert [client.get("/healthz").status_code for _ in range(3)] == [200] * 3
     finally:
