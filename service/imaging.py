@@ -1,6 +1,6 @@
 """Images from tiles: stitching committed tile pixels, the job's files on disk, preview PNGs.
 
-Tile pixels in Redis are decoded by `worker.queue.decode_pixels`, the tiles numbered as
+Tile pixels in Redis are decoded by `worker.pixels.decode_pixels`, the tiles numbered as
 `tracer.tiles.tile_grid` numbers them.
 """
 
@@ -16,7 +16,7 @@ import OpenImageIO as oiio
 
 from tracer.imageio import linear_to_srgb8, write_image
 from tracer.tiles import Rect, tile_grid
-from worker.queue import decode_pixels
+from worker.pixels import decode_pixels
 
 FORMATS = {"png": "image/png", "exr": "image/x-exr"}
 _SAFE_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

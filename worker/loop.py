@@ -25,7 +25,8 @@ from tracer import native
 from tracer.render import RenderStopped, render_tile
 from tracer.whitted import RAY_KINDS, new_stats
 
-from .queue import ALIVE_BEATS, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile, encode_pixels
+from .pixels import encode_pixels
+from .queue import ALIVE_BEATS, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile
 from .scene_cache import SceneCache
 
 log = logging.getLogger("rayfarm.worker")

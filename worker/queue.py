@@ -12,7 +12,7 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
                                    committed, never trimmed (trimming would drop pending ones).
     rf:job:{id}:done       SET     committed tile indices: first writer wins
     rf:job:{id}:pixels     HASH    tile index → raw little-endian float32 RGB, row-major (h, w, 3)
-                                   (encode_pixels, decode_pixels); tiles as tracer.tiles.tile_grid
+                                   (worker/pixels.py); tiles as tracer.tiles.tile_grid
     rf:job:{id}:events     STREAM  the job's events for SSE (tile|status), capped ~EVENTS_MAXLEN
     rf:job:{id}:scan       HASH    the reconciler's pass over a job with tiles missing: rev,
                                    phase (stream|tiles), cursor (reconcile.lua)
@@ -45,6 +45,7 @@ caps) are defined here and passed in with every call, never written in the Lua.
 from __future__ import annotations
 
 import json
+import re
 import secrets
 import time
 from dataclasses import dataclass
@@ -52,10 +53,9 @@ from enum import StrEnum
 from importlib import resources
 
 import msgpack
-import numpy as np
 import redis
 
-from tracer.tiles import Rect, as_rect, tile_grid
+from tracer.tiles import tile_grid
 
 GROUP = "workers"  # the tile streams' consumer group
 EVENTS_MAXLEN = 10_000  # the events streams' approximate cap (XADD MAXLEN ~), per job and farm
@@ -186,32 +186,16 @@ def now_s() -> float:
     return time.time()
 
 
+JOB_ID = re.compile(r"[0-9a-f]{12}")  # new_job_id's format: 6 random bytes as lowercase hex
+
+
 def new_job_id() -> str:
     return secrets.token_hex(6)
 
 
-# -- tile pixels: the one codec of rf:job:{id}:pixels ---------------------------------------------
-def encode_pixels(pixels: np.ndarray, rect: Rect | tuple[int, int, int, int]) -> bytes:
-    """A rendered tile's (h, w, 3) RGB as stored: little-endian float32, row-major."""
-    r = as_rect(rect)
-    if np.shape(pixels) != (r.height, r.width, 3):
-        raise ValueError(f"tile pixels of shape {np.shape(pixels)} for the {_where(r)}, "
-                         f"expected {(r.height, r.width, 3)}")  # fmt: skip
-    return np.ascontiguousarray(pixels, dtype="<f4").tobytes()
-
-
-def decode_pixels(data: bytes, rect: Rect | tuple[int, int, int, int]) -> np.ndarray:
-    """The (h, w, 3) float32 RGB of a stored tile (a read-only view of `data`). Raises
-    ValueError when `data` is not the 12 bytes per pixel (RGB float32) the rectangle needs."""
-    r = as_rect(rect)
-    if len(data) != 12 * r.size:
-        raise ValueError(f"{len(data)} bytes of tile pixels for the {_where(r)}, expected "
-                         f"{12 * r.size} (RGB float32)")  # fmt: skip
-    return np.frombuffer(data, dtype="<f4").reshape(r.height, r.width, 3)
-
-
-def _where(r: Rect) -> str:
-    return f"{r.width}x{r.height} tile at ({r.x0}, {r.y0})"
+def valid_job_id(value: str) -> bool:
+    """Whether a client's string is a well-formed job id (only such strings go into key names)."""
+    return isinstance(value, str) and JOB_ID.fullmatch(value) is not None
 
 
 class _Script:

@@ -11,13 +11,8 @@ import pytest
 
 from service.imaging import stitch
 from tracer.tiles import Rect, tile_grid
-from worker.queue import (
-    GROUP,
-    WAKE_MAXLEN,
-    decode_pixels,
-    encode_pixels,
-    k_tiles,
-)
+from worker.pixels import decode_pixels, encode_pixels
+from worker.queue import GROUP, WAKE_MAXLEN, k_tiles
 
 WIDTH, HEIGHT, SIZE = 50, 37, 16  # a 4 x 3 grid whose right column and bottom row are clipped
 

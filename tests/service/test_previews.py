@@ -23,7 +23,8 @@ from service.previews import READ_BYTES, build_preview
 from service.settings import Settings
 from tracer.imageio import linear_to_srgb8, read_image
 from tracer.tiles import tile_grid
-from worker.queue import Queue, encode_pixels
+from worker.pixels import encode_pixels
+from worker.queue import Queue
 from worker.redis_server import RedisServer
 
 MiB = 1024 * 1024
