@@ -194,7 +194,8 @@ class Worker:
             return "aborted"
         except Exception as exc:  # a scene that cannot render fails its job, not the worker
             log.exception("job %s tile %d failed", tile.job, tile.tile)
-            self.q.dead_letter(tile, self.id, f"tile {tile.tile} {tile.rect}: {exc}")
+            error = self.scenes.public(str(exc))  # no temp paths of this machine in the job
+            self.q.dead_letter(tile, self.id, f"tile {tile.tile} {tile.rect}: {error}")
             with self._lock:
                 self.current = None
             return "failed"

@@ -7,6 +7,8 @@ so a worker never keeps more than `capacity` scenes' files on disk."""
 from __future__ import annotations
 
 import hashlib
+import os
+import re
 import shutil
 import tempfile
 from collections import OrderedDict
@@ -59,6 +61,12 @@ class SceneCache:
             old, _ = self._worlds.popitem(last=False)
             shutil.rmtree(self._folder(old), ignore_errors=True)
         return world
+
+    def public(self, text: str) -> str:
+        """`text` (an error message) without this cache's folders: a scene's files are named by
+        their path in the upload, never by where this worker keeps them."""
+        inside = re.compile(re.escape(f"{self.root}{os.sep}") + r"[0-9a-f]{16}" + re.escape(os.sep))
+        return inside.sub("", text).replace(str(self.root), "<scenes>")
 
     def _folder(self, scene_hash: str) -> Path:
         return self.root / hashlib.sha256(scene_hash.encode()).hexdigest()[:16]
