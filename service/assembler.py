@@ -17,14 +17,21 @@ from pathlib import Path
 
 import redis
 
-from tracer.imageio import write_image
+from tracer.imageio import ImageWriter
+from tracer.tiles import tile_grid
 from worker.queue import LIVE, Queue, Status, now_s
 
-from .imaging import image_path, job_dir, stitch
+from .imaging import image_path, job_dir, stitch_band
 
 log = logging.getLogger("rayfarm.assembler")
 INT32_MAX = 2**31 - 1
 SWEEP_BATCH = 100  # expired jobs deleted per round at most
+
+
+class _TilesGone(Exception):
+    def __init__(self, tiles: list[int]):
+        super().__init__(tiles)
+        self.tiles = tiles
 
 
 class Assembler:
@@ -92,28 +99,20 @@ class Assembler:
             self.queue.reconcile(job)  # re-queues whatever is missing
             return "incomplete"
         width, height, size = rec["width"], rec["height"], rec["tile_size"]
-        pixels = self.queue.tile_pixels(job)
-        missing = [t for t in range(total) if t not in pixels]
+        missing = sorted(set(range(total)) - self.queue.pixel_tiles(job))
         if missing:  # committed, but their pixels are gone: render them again, never black
-            n = self.queue.uncommit_missing(job, missing)
-            log.error("job %s: %d committed tiles have no pixels (%s); re-queued", job, n,
-                      missing[:10])  # fmt: skip
-            self.queue.reconcile(job)
-            return "incomplete"
-        try:
-            img = stitch(width, height, size, pixels)
-        except ValueError as exc:
-            log.error("job %s: %s", job, exc)
-            self.queue.fail(job, f"assembly failed: {exc}")
-            return "failed"
+            return self._repair(job, missing)
         folder = job_dir(self.data_dir, job)
         folder.mkdir(parents=True, exist_ok=True)
         meta = _metadata(rec)
-        # the two files at once: OpenImageIO encodes without the GIL (1280x1024: 0.25 s, not 0.4)
-        with ThreadPoolExecutor(1) as pool:
-            png = pool.submit(write_image, image_path(self.data_dir, job, "png"), img, meta)
-            write_image(image_path(self.data_dir, job, "exr"), img, meta)
-            png.result()
+        try:
+            gone = self._write(job, width, height, size, meta)
+        except ValueError as exc:  # a tile buffer of the wrong size
+            log.error("job %s: %s", job, exc)
+            self.queue.fail(job, f"assembly failed: {exc}")
+            return "failed"
+        if gone:  # pixels deleted while the files were being written
+            return self._repair(job, gone)
         status = self.queue.mark_done(job)
         if status != Status.DONE:  # cancelled or failed meanwhile (or deleted): no images
             shutil.rmtree(folder, ignore_errors=True)
@@ -121,6 +120,41 @@ class Assembler:
         self.assembled += 1
         log.info("job %s assembled (%dx%d, %d tiles)", job, width, height, total)
         return "done"
+
+    def _write(self, job: str, width: int, height: int, size: int, meta: dict) -> list[int]:
+        """Both image files, one row of tiles at a time (its pixels read in one HMGET, pasted
+        into one band): the API holds one band of the image, never the whole of a big job.
+        Returns the tiles found missing (then no file is written)."""
+        grid = tile_grid(width, height, size)
+        cols = -(-width // size)
+        paths = (image_path(self.data_dir, job, "exr"), image_path(self.data_dir, job, "png"))
+        try:
+            # the two files of a band at once: OpenImageIO encodes without the GIL (1280x1024 of
+            # random pixels, medians of 5: 0.41 s, 0.57 s in turn; the whole-image assembler
+            # before it 0.47 s)
+            with ImageWriter(paths[0], width, height, meta) as exr, \
+                    ImageWriter(paths[1], width, height, meta) as png, \
+                    ThreadPoolExecutor(1) as pool:  # fmt: skip
+                for first in range(0, len(grid), cols):
+                    row = grid[first : first + cols]
+                    data = self.queue.some_tile_pixels(job, list(range(first, first + len(row))))
+                    gone = [first + k for k, d in enumerate(data) if d is None]
+                    if gone:
+                        raise _TilesGone(gone)
+                    band = stitch_band(row, data, first, width)
+                    done = pool.submit(png.write_rows, row[0].y0, band)
+                    exr.write_rows(row[0].y0, band)
+                    done.result()
+        except _TilesGone as exc:  # the writers removed their temp files
+            return exc.tiles
+        return []
+
+    def _repair(self, job: str, missing: list[int]) -> str:
+        n = self.queue.uncommit_missing(job, missing)
+        log.error("job %s: %d committed tiles have no pixels (%s); re-queued", job, n,
+                  missing[:10])  # fmt: skip
+        self.queue.reconcile(job)
+        return "incomplete"
 
     def sweep(self) -> int:
         """Delete up to SWEEP_BATCH jobs finished more than job_ttl_s ago, with their files."""

@@ -66,6 +66,19 @@ def stitch(
     return img
 
 
+def stitch_band(row: list[Rect], data: list[bytes], first: int, width: int) -> np.ndarray:
+    """One row of tiles (their rectangles and stored pixels; tile indices from `first`) as a
+    (rows, width, 3) float32 band of the image. Raises ValueError for a buffer of the wrong
+    size, naming the tile."""
+    band = np.empty((row[0].height, width, 3), np.float32)
+    for k, (r, buf) in enumerate(zip(row, data, strict=True)):
+        try:
+            band[:, r.x0 : r.x1] = decode_pixels(buf, r)
+        except ValueError as exc:
+            raise ValueError(f"tile {first + k}: {exc}") from None
+    return band
+
+
 def encode_png(rgb: np.ndarray) -> bytes:
     """The image as an 8-bit sRGB PNG file's bytes (through tracer.imageio.write_image)."""
     with tempfile.TemporaryDirectory(prefix="rayfarm-png-") as tmp:

@@ -59,35 +59,74 @@ def linear_to_srgb8(rgb: np.ndarray) -> np.ndarray:
     return code
 
 
-def write_image(path: str | Path, rgb: np.ndarray, metadata: dict | None = None) -> None:
-    """Write (h, w, 3) linear float32 to .exr or .png, atomically (temp file, then rename).
+CONVERT_ROWS = 64  # PNG rows converted to 8-bit sRGB at once (ImageWriter.write_rows)
 
+
+class ImageWriter:
+    """An .exr or .png written band of rows by band of rows, atomically (a temp file, renamed
+    into place when the writer closes after every row was written; removed on any error).
+
+    ``with ImageWriter(path, width, height, metadata) as out: out.write_rows(y0, band)`` with
+    bands of linear float32 (rows, width, 3) in any order: only one band is ever in memory.
     metadata: name → str/int/float, stored as image attributes (EXR keeps them all)."""
-    path = Path(path)
-    ext = path.suffix.lower()
-    if ext not in (".exr", ".png"):
-        raise ValueError(f"output must end in .exr or .png, not {path.name!r}")
+
+    def __init__(self, path: str | Path, width: int, height: int, metadata: dict | None = None):
+        self.path = Path(path)
+        self.ext = self.path.suffix.lower()
+        if self.ext not in (".exr", ".png"):
+            raise ValueError(f"output must end in .exr or .png, not {self.path.name!r}")
+        if self.ext == ".exr":
+            spec = oiio.ImageSpec(width, height, 3, oiio.FLOAT)
+            spec.attribute("compression", "zip")
+        else:
+            spec = oiio.ImageSpec(width, height, 3, oiio.UINT8)
+            spec.attribute("oiio:ColorSpace", "sRGB")
+        for key, value in (metadata or {}).items():
+            spec.attribute(key, value)
+        self.width, self.height, self.spec = width, height, spec
+        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp{self.ext}")
+        self.rows = 0
+        self._out = None
+
+    def __enter__(self) -> ImageWriter:
+        out = oiio.ImageOutput.create(str(self.tmp))
+        if out is None:
+            raise OSError(f"cannot write {self.path}: {oiio.geterror()}")
+        if not out.open(str(self.tmp), self.spec):
+            raise OSError(f"cannot write {self.path}: {out.geterror()}")
+        self._out = out
+        return self
+
+    def write_rows(self, y0: int, rgb: np.ndarray) -> None:
+        """Rows y0 .. y0 + len(rgb) of the image: (rows, width, 3) linear float. A PNG's rows
+        are converted to sRGB CONVERT_ROWS at a time, which bounds the conversion's temporaries."""
+        step = len(rgb) if self.ext == ".exr" else CONVERT_ROWS
+        for a in range(0, len(rgb), step):
+            part = rgb[a : a + step]
+            if self.ext == ".exr":
+                pixels = np.ascontiguousarray(part, dtype=np.float32)
+            else:
+                pixels = linear_to_srgb8(part)
+            if not self._out.write_scanlines(y0 + a, y0 + a + len(part), 0, pixels):
+                raise OSError(f"cannot write {self.path}: {self._out.geterror()}")
+        self.rows += len(rgb)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self._out.close()
+        if exc_type is not None:  # the error goes on; the half-written file does not stay
+            self.tmp.unlink(missing_ok=True)
+            return
+        if self.rows != self.height:
+            self.tmp.unlink(missing_ok=True)
+            raise ValueError(f"{self.path}: {self.rows} of {self.height} rows were written")
+        os.replace(self.tmp, self.path)
+
+
+def write_image(path: str | Path, rgb: np.ndarray, metadata: dict | None = None) -> None:
+    """Write (h, w, 3) linear float32 to .exr or .png, atomically (ImageWriter, one band)."""
     h, w, _ = rgb.shape
-    if ext == ".exr":
-        spec = oiio.ImageSpec(w, h, 3, oiio.FLOAT)
-        spec.attribute("compression", "zip")
-        pixels = np.ascontiguousarray(rgb, dtype=np.float32)
-    else:
-        spec = oiio.ImageSpec(w, h, 3, oiio.UINT8)
-        spec.attribute("oiio:ColorSpace", "sRGB")
-        pixels = linear_to_srgb8(rgb)
-    for key, value in (metadata or {}).items():
-        spec.attribute(key, value)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{ext}")
-    out = oiio.ImageOutput.create(str(tmp))
-    if out is None:
-        raise OSError(f"cannot write {path}: {oiio.geterror()}")
-    try:
-        if not out.open(str(tmp), spec) or not out.write_image(pixels):
-            raise OSError(f"cannot write {path}: {out.geterror()}")
-    finally:
-        out.close()
-    os.replace(tmp, path)
+    with ImageWriter(path, w, h, metadata) as out:
+        out.write_rows(0, rgb)
 
 
 def read_image(path: str | Path) -> tuple[np.ndarray, dict]:

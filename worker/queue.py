@@ -494,6 +494,11 @@ class Queue:
         """Every stored tile, read in HSCAN steps (no one command copies a huge job's hash)."""
         return {int(k): v for k, v in self.r.hscan_iter(k_pixels(job), count=SCAN_COUNT)}
 
+    def pixel_tiles(self, job: str) -> set[int]:
+        """The indices of the tiles whose pixels are stored (HKEYS: the keys only, never the
+        pixels; a job has at most the API's max_tiles)."""
+        return {int(k) for k in self.r.hkeys(k_pixels(job))}
+
     def some_tile_pixels(self, job: str, tiles: list[int]) -> list[bytes | None]:
         """The stored pixels of these tiles (None where there are none), in one HMGET: a big
         job's pixels read a batch at a time, never all at once (the previews)."""

@@ -122,6 +122,42 @@ def reference_preview(width, height, tile_size, done: set[int], f: int) -> np.nd
     return (sums / area[:, :, None]).astype(np.float32)
 
 
+# What the assembler holds while it writes a big job (the same finding: the API's memory): one
+# row of tiles at a time. For 256 x 256 tiles of an 8192-wide image, one HMGET of a row's 32 tiles
+# (24 MiB) and redis-py's copy of it as it parses (24 MiB), the band they are pasted into
+# (24 MiB), and a 64-row slice being converted to 8-bit sRGB (tracer.imageio.CONVERT_ROWS: its
+# clipped float32 copy, index arrays and codes, about 17 bytes a channel value: 27 MiB): about
+# 100 MiB, rounded up. The old assembler held every tile's pixels (805 MB), the stitched image
+# (805 MB) and its whole 8-bit conversion.
+ASSEMBLY_BUDGET = 128 * MiB
+
+
+@pytest.mark.slow
+def test_the_assembler_writes_an_8192_job_a_row_of_tiles_at_a_time(big_job, tmp_path):
+    """The 8192 x 8192 job's EXR and PNG, written band by band: every tile's colour is exact in
+    both files, and the peak of what Python holds stays within ASSEMBLY_BUDGET (measured: 99
+    MiB; the whole-image assembler before it: 1,563 MiB). It runs before the next test, which
+    flushes Redis."""
+    from service.assembler import Assembler
+    from service.imaging import image_path
+
+    queue, job = big_job
+    tracemalloc.start()
+    try:
+        assert Assembler(queue, tmp_path).assemble(job) == "done"
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < ASSEMBLY_BUDGET, f"{peak / MiB:.0f} MiB"
+    exr, meta = read_image(image_path(tmp_path, job, "exr"))
+    png, _ = read_image(image_path(tmp_path, job, "png"))
+    assert exr.shape == png.shape == (8192, 8192, 3) and meta["rayfarm:job"] == job
+    for t, r in enumerate(tile_grid(8192, 8192, 256)):
+        want = np.asarray(colour(t), np.float32)
+        assert (exr[r.y0 : r.y1, r.x0 : r.x1] == want).all(), t
+        assert (png[r.y0 : r.y1, r.x0 : r.x1] == linear_to_srgb8(want)).all(), t
+
+
 def test_preview_of_a_partly_rendered_big_job_averages_blocks_across_tiles(plain_redis):
     """2100 x 1000 in 100-pixel tiles: shrunk by 3 (700 x 334), blocks straddle tiles; a third
     of the tiles not rendered: there the checkerboard, at the preview's size."""
