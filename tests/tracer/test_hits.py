@@ -15,7 +15,7 @@ from pathlib import Path
 import hits_oracle
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from scenes import one_scene
@@ -110,7 +110,9 @@ def same_hits(kern, want, prims, o, d) -> None:
     for field in ("u", "v"):
         err = np.abs(getattr(kern, field)[same] - getattr(want, field)[same])
         assert (err <= bound).all(), (field, err.max(), bound[err.argmax()])
-    assert edge.size <= 0.02 * max(1, tri.sum())  # edges are rare, not a loophole
+    # edges are rare, not a loophole: measured 1.4 % at most (rings_s2's floor quad, whose
+    # diagonal the symmetric view puts 10 of 736 pixel centres on)
+    assert edge.size <= 0.02 * max(1, tri.sum())
 
 
 def random_rays(world: World, rng, n: int):
@@ -266,32 +268,21 @@ def test_a_far_camera_sees_exactly_what_the_float64_test_sees(distance):
 
 
 # -- a property: a ray spawned from any hit on any primitive never meets that surface again -----
+# each shape with a point inside it (a solid's interior, or a flat shape's own surface) and, for
+# flat shapes, their normal: a ray through that point must meet the shape
 SHAPES = {
-    "sphere": lambda: {"type": "sphere", "center": [0.1, -0.2, 0.3], "radius": 1.0},
-    "cone": lambda: {
-        "type": "cone",
-        "base": [0, -1, 0.2],
-        "base_radius": 0.9,
-        "apex": [0.3, 1, 0],
-        "apex_radius": 0.3,
-    },  # fmt: skip
-    "cylinder": lambda: {
-        "type": "cone",
-        "base": [0, -1, 0],
-        "base_radius": 0.6,
-        "apex": [0, 1, 0],
-        "apex_radius": 0.6,
-    },  # fmt: skip
-    "polygon": lambda: {
-        "type": "polygon",
-        "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [0, 0, 0], [-1, 1, 0]],
-    },
-    "triangles": lambda: {
-        "type": "triangles",
-        "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.2]],
-        "faces": [[0, 1, 2]],
-    },  # fmt: skip
-}
+    "sphere": ({"type": "sphere", "center": [0.1, -0.2, 0.3], "radius": 1.0},
+               (0.1, -0.2, 0.3), None),
+    "cone": ({"type": "cone", "base": [0, -1, 0.2], "base_radius": 0.9, "apex": [0.3, 1, 0],
+              "apex_radius": 0.3}, (0.15, 0.0, 0.1), None),
+    "cylinder": ({"type": "cone", "base": [0, -1, 0], "base_radius": 0.6, "apex": [0, 1, 0],
+                  "apex_radius": 0.6}, (0.0, 0.0, 0.0), None),
+    "polygon": ({"type": "polygon",
+                 "vertices": [[-1, -1, 0], [1, -1, 0], [1, 1, 0], [0, 0, 0], [-1, 1, 0]]},
+                (0.3, 0.2, 0.0), (0.0, 0.0, 1.0)),  # (0.3, 0.2): below the notch's V
+    "triangles": ({"type": "triangles", "vertices": [[-1, -1, 0], [1, -1, 0], [0, 1, 0.2]],
+                   "faces": [[0, 1, 2]]}, (0.0, -1 / 3, 0.2 / 3), (0.0, -0.1, 1.0)),  # centroid
+}  # fmt: skip
 unit3 = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
     lambda v: 0.05 < math.sqrt(sum(x * x for x in v))
 )
@@ -303,28 +294,35 @@ unit3 = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
 def test_a_ray_spawned_from_a_hit_never_meets_its_own_surface_again(shape, log_scale, shift, aim,
                                                                     out):  # fmt: skip
     """For each primitive kind alone in a scene, scaled by 10^-4 .. 10^6 and moved 1e5 away: a
-    ray from outside toward the primitive's centre along `aim`, and from its hit a ray spawned
-    as the tracer does in direction `out`. Leaving by the outer side it meets nothing (every
-    primitive is convex seen from outside, or flat); leaving into a solid it meets the far side
-    strictly farther than the offset (never its own starting point: t > 1e-4 of the radius)."""
-    scale = 10.0**log_scale
+    ray from outside through a point inside the primitive (so it must hit it), and from that
+    hit a ray spawned as the tracer does in direction `out`. Leaving by the outer side it meets
+    nothing (every primitive is convex seen from outside, or flat); leaving into a solid at
+    least 0.01 off the tangent plane, it meets the far side past a chord of at least 0.02 of
+    the size (a sphere's is 2r·cos), so never at its own starting point: t > 1e-4 (an open cone
+    may also let it out by an end: a miss)."""
     from scenes import transformed
 
-    obj = {**SHAPES[shape](), "material": "m"}
-    doc = transformed(one_scene([obj], {"m": {}}), scale, (shift, shift, shift))
-    world = World(load_scene(doc))
+    scale = 10.0**log_scale
+    obj, inside, flat = SHAPES[shape]
     a = np.array(aim) / np.linalg.norm(aim)
-    target = world.to_local(np.array([[shift, shift, shift]]) + 0.1 * scale * a)
-    o = target - 4.0 * a / 1.0  # normalised space: the scene is about 2 across
+    if flat is not None:  # not along the plane: a grazing ray need not meet a flat shape
+        assume(abs(a @ flat) > 0.1 * np.linalg.norm(flat))
+    doc = transformed(one_scene([{**obj, "material": "m"}], {"m": {}}), scale, (shift,) * 3)
+    world = World(load_scene(doc))
+    target = world.to_local(np.asarray(inside)[None, :] * scale + shift)
+    o = target - 4.0 * a  # normalised space: the scene is about 2 across, so o is outside
     d = a[None, :]
     h = world.hits.closest(o, d, np.array([-1]))
-    if h.kind[0] == MISS:
-        return  # aimed between a polygon's notch or past a triangle: nothing to spawn from
+    open_ends = obj["type"] == "cone"  # a ray through an open cone may leave by its ends
+    if open_ends:
+        assume(h.kind[0] != MISS)
+    assert h.kind[0] != MISS  # the ray passes through the primitive
     s = surfaces(world.prims, h, np.array([0]), o, d)
     w = np.array(out, float)[None, :] / np.linalg.norm(out)
     so, outward = spawn(s.p, s.ng, w)
     h2 = world.hits.closest(so, w, s.prim, outward)
-    if outward[0] or shape in ("polygon", "triangles"):
+    if outward[0] or flat is not None:
         assert h2.kind[0] == MISS, (h2.kind, h2.t)
     else:
-        assert h2.kind[0] == MISS or h2.t[0] > 1e-4, (h2.kind, h2.t)
+        assume(float(-(s.ng @ w[0])[0]) > 0.01)
+        assert (h2.kind[0] != MISS or open_ends) and h2.t[0] > 1e-4, (h2.kind, h2.t)
