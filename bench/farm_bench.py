@@ -15,7 +15,6 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -26,13 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from local_farm import RAYFARM, local_farm  # noqa: E402
 from seeds_scene import seeds_scene  # noqa: E402
 
 from tracer.imageio import read_image  # noqa: E402
 from worker.queue import Queue  # noqa: E402
-from worker.redis_server import RedisServer, free_port  # noqa: E402
-
-RAYFARM = [sys.executable, "-m", "service.cli"]
 
 
 def iso(stamp: str) -> float:
@@ -53,74 +50,43 @@ def local_render(scene: Path, out: Path, workers: int, tile: int) -> float:
 
 
 def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> dict:
-    import uvicorn
-
-    with RedisServer(data / "redis") as srv:
-        env = {**os.environ, "REDIS_URL": srv.url, "RAYFARM_DATA": str(data / "images")}
-        os.environ.update({"REDIS_URL": srv.url, "RAYFARM_DATA": str(data / "images")})
-        from service.app import create_app
-        from service.settings import Settings
-
-        port = free_port()
-        server = uvicorn.Server(uvicorn.Config(create_app(Settings.from_env()), host="127.0.0.1",
-                                               port=port, log_level="warning",
-                                               timeout_graceful_shutdown=2))  # fmt: skip
-        api = threading.Thread(target=server.run, daemon=True)
-        api.start()
-        base = f"http://127.0.0.1:{port}/api/v1"
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.25)  # gentle: the API shares the cores with the workers
-        procs = [subprocess.Popen([*RAYFARM, "worker"], env=env, stderr=subprocess.DEVNULL)
-                 for _ in range(workers)]  # fmt: skip
-        try:
-            time.sleep(1.0)  # workers up and polling
-            t0 = time.perf_counter()
-            t_submit = time.time()
-            r = httpx.post(f"{base}/jobs", params={"tile_size": tile},
-                           content=scene.read_bytes(),
-                           headers={"content-type": "application/json"}, timeout=60)  # fmt: skip
-            r.raise_for_status()
-            job = r.json()["id"]
-            while (rec := httpx.get(f"{base}/jobs/{job}", timeout=10).json())["status"] not in (
-                "done",
-                "failed",
-                "cancelled",
-            ):
-                time.sleep(0.25)  # gentle: the API shares the cores with the workers
-            wall = time.perf_counter() - t0  # as this script's 4 Hz polling saw it
-            img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
-            out.write_bytes(img.content)
-            ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
-            tiles_t = [int(i.split("-")[0]) / 1000 for i, f in ev if f.get("type") == "tile"]
-            phases = {
-                "start_latency_s": rec_start(rec) - t_submit,
-                "render_span_s": (max(tiles_t) - min(tiles_t)) if tiles_t else 0.0,
-                "assembly_s": iso(rec["finished_at"]) - max(tiles_t) if tiles_t else 0.0,
-            }
-            stats = srv.client().info("commandstats")
-            calls = sum(int(v["calls"]) for v in stats.values())
-            return {
-                "wall_s": wall,
-                # submit to the job's finished_at (the server's clock, this machine's): without
-                # the up-to-0.25 s the polling above adds
-                "done_s": iso(rec["finished_at"]) - t_submit,
-                "status": rec["status"],
-                "tiles": rec["tiles_total"],
-                "worker_seconds": rec["stats"]["worker_seconds"],
-                "redis_calls": calls,
-                **phases,
-            }
-        finally:
-            for p in procs:
-                p.terminate()
-            for p in procs:
-                p.wait(timeout=60)
-            server.should_exit = True
-            api.join(timeout=10)
+    with local_farm(data, workers) as (srv, base):
+        t0 = time.perf_counter()
+        t_submit = time.time()
+        r = httpx.post(f"{base}/jobs", params={"tile_size": tile},
+                       content=scene.read_bytes(),
+                       headers={"content-type": "application/json"}, timeout=60)  # fmt: skip
+        r.raise_for_status()
+        job = r.json()["id"]
+        while (rec := httpx.get(f"{base}/jobs/{job}", timeout=10).json())["status"] not in (
+            "done",
+            "failed",
+            "cancelled",
+        ):
+            time.sleep(0.25)  # gentle: the API shares the cores with the workers
+        wall = time.perf_counter() - t0  # as this script's 4 Hz polling saw it
+        img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
+        out.write_bytes(img.content)
+        ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
+        tiles_t = [int(i.split("-")[0]) / 1000 for i, f in ev if f.get("type") == "tile"]
+        phases = {
+            "start_latency_s": rec_start(rec) - t_submit,
+            "render_span_s": (max(tiles_t) - min(tiles_t)) if tiles_t else 0.0,
+            "assembly_s": iso(rec["finished_at"]) - max(tiles_t) if tiles_t else 0.0,
+        }
+        stats = srv.client().info("commandstats")
+        calls = sum(int(v["calls"]) for v in stats.values())
+        return {
+            "wall_s": wall,
+            # submit to the job's finished_at (the server's clock, this machine's): without
+            # the up-to-0.25 s the polling above adds
+            "done_s": iso(rec["finished_at"]) - t_submit,
+            "status": rec["status"],
+            "tiles": rec["tiles_total"],
+            "worker_seconds": rec["stats"]["worker_seconds"],
+            "redis_calls": calls,
+            **phases,
+        }
 
 
 def main(argv: list[str] | None = None) -> int:

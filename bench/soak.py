@@ -24,11 +24,8 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
@@ -38,11 +35,12 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from local_farm import local_farm  # noqa: E402
 
 from worker.queue import SCENE_GRACE_MS  # noqa: E402
-from worker.redis_server import RedisServer, free_port  # noqa: E402
 
-RAYFARM = [sys.executable, "-m", "service.cli"]
 MEMORY_SLACK = 8 << 20  # bytes: the capped farm-wide streams and allocator pages
 ONCE = {"rf:stats", "rf:events", "rf:dead", "rf:assemble:wake", "rf:jobs", "rf:active",
         "rf:assemble", "rf:workers"}  # fmt: skip
@@ -104,55 +102,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clients", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
-    import uvicorn
-
-    with tempfile.TemporaryDirectory() as tmp, RedisServer(Path(tmp) / "redis") as srv:
-        env = {**os.environ, "REDIS_URL": srv.url, "RAYFARM_DATA": str(Path(tmp) / "images")}
-        os.environ.update({"REDIS_URL": srv.url, "RAYFARM_DATA": env["RAYFARM_DATA"]})
-        from service.app import create_app
-        from service.settings import Settings
-
-        port = free_port()
-        server = uvicorn.Server(uvicorn.Config(create_app(Settings.from_env()), host="127.0.0.1",
-                                               port=port, log_level="warning"))  # fmt: skip
-        threading.Thread(target=server.run, daemon=True).start()
-        base = f"http://127.0.0.1:{port}/api/v1"
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.2)
-        procs = [subprocess.Popen([*RAYFARM, "worker"], env=env, stderr=subprocess.DEVNULL)
-                 for _ in range(args.workers)]  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp, local_farm(Path(tmp), args.workers) as (srv, base):
         r = srv.client()
-        try:
+        keys0, mem0 = snapshot(r)
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(args.clients) as pool:
+            jobs = list(pool.map(lambda k: run_job(base, k), range(args.jobs)))
+        soak_s = time.perf_counter() - t0
+        _, mem_peak = snapshot(r)
+        with httpx.Client(base_url=base, timeout=60) as c:
+            for job in jobs:
+                res = c.delete(f"/jobs/{job}")
+                if res.status_code not in (200, 204):
+                    raise RuntimeError(f"DELETE {job}: {res.status_code} {res.text}")
+        # a deleted job's scene expires SCENE_GRACE_MS after its last job goes (a submit of
+        # the same scene meanwhile keeps it): wait for that, and the farm's next passes
+        deadline = time.monotonic() + SCENE_GRACE_MS / 1000 + 30
+        while time.monotonic() < deadline and any(r.scan_iter("rf:scene:*", count=1000)):
             time.sleep(1.0)
-            keys0, mem0 = snapshot(r)
-            t0 = time.perf_counter()
-            with ThreadPoolExecutor(args.clients) as pool:
-                jobs = list(pool.map(lambda k: run_job(base, k), range(args.jobs)))
-            soak_s = time.perf_counter() - t0
-            _, mem_peak = snapshot(r)
-            with httpx.Client(base_url=base, timeout=60) as c:
-                for job in jobs:
-                    res = c.delete(f"/jobs/{job}")
-                    if res.status_code not in (200, 204):
-                        raise RuntimeError(f"DELETE {job}: {res.status_code} {res.text}")
-            # a deleted job's scene expires SCENE_GRACE_MS after its last job goes (a submit of
-            # the same scene meanwhile keeps it): wait for that, and the farm's next passes
-            deadline = time.monotonic() + SCENE_GRACE_MS / 1000 + 30
-            while time.monotonic() < deadline and any(r.scan_iter("rf:scene:*", count=1000)):
-                time.sleep(1.0)
-            time.sleep(2.0)
-            keys1, mem1 = snapshot(r)
-        finally:
-            for p in procs:
-                p.terminate()
-            for p in procs:
-                p.wait(timeout=60)
-            server.should_exit = True
+        time.sleep(2.0)
+        keys1, mem1 = snapshot(r)
         left = sorted(k for k in keys1 - keys0 if k not in ONCE and not k.startswith("rf:worker"))
         named = sorted(k for k in keys1 if k.startswith(("rf:job:", "rf:scene:")))
         ids = [z for z in ("rf:jobs", "rf:active", "rf:assemble") if z in keys1 and
