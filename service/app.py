@@ -14,26 +14,36 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import anyio
+import anyio.to_thread
 import redis
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
+from pydantic import SecretStr
 from redis.backoff import ExponentialWithJitterBackoff
 from redis.retry import Retry
 
 from worker.queue import Queue
 
 from .assembler import Assembler, start_assembler
+from .auth import authenticate
 from .handlers import install_error_handlers, install_error_schema
 from .metrics import metrics_registry
 from .previews import PreviewCache
-from .routes import dashboard, events, health, images, jobs, limits, workers
+from .routes import dashboard, events, health, images, jobs, limits, tokens, workers
 from .settings import Settings, get_settings
 from .streams import StreamBroker
 from .timeouts import BodyTimeout
+from .tokens import ADMIN_NAME, Role, TokenStore
+from .views import ErrorBody
 
 log = logging.getLogger("rayfarm.service")
 API = "/api/v1"
 SSE_THREADS = 8  # the event streams' short reads (backlog, job record): threads and connections
 JOIN_TIMEOUT_S = 5.0
+AUTH_ERRORS = {
+    401: {"model": ErrorBody, "description": "no token, or an unknown or revoked one"},
+    403: {"model": ErrorBody, "description": "a user's token where an admin's is needed, or a "
+          "cross-site request"},
+}  # fmt: skip
 
 
 def redis_client(url: str) -> redis.Redis:
@@ -52,6 +62,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     client = redis_client(settings.redis_url)
     queue = Queue(client)
     app.state.queue = queue
+    app.state.tokens = TokenStore(client)
     app.state.metrics = metrics_registry(queue)
     app.state.sse_limiter = anyio.CapacityLimiter(SSE_THREADS)
     app.state.previews = PreviewCache()
@@ -71,6 +82,8 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     try:
         async with anyio.create_task_group() as streams:  # the event streams' one reader
             streams.start_soon(app.state.broker.run)
+            if settings.admin_token is not None:
+                streams.start_soon(_register_admin, app.state.tokens, settings.admin_token)
             yield
             streams.cancel_scope.cancel()
     finally:
@@ -78,6 +91,19 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
             stop.set()
             thread.join(JOIN_TIMEOUT_S)
         client.close()
+
+
+async def _register_admin(tokens: TokenStore, token: SecretStr) -> None:
+    """Make RAYFARM_ADMIN_TOKEN the token named admin (rotating an old one), retrying while
+    Redis is unreachable: the API serves (/healthz answers 503) in the meantime."""
+    while True:
+        try:
+            await anyio.to_thread.run_sync(tokens.ensure, ADMIN_NAME, Role.ADMIN,
+                                           token.get_secret_value())  # fmt: skip
+            return
+        except redis.RedisError as exc:
+            log.warning("cannot register RAYFARM_ADMIN_TOKEN yet (%s); retrying", exc)
+            await anyio.sleep(2.0)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -92,8 +118,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app)
     install_error_schema(app)
     app.add_middleware(BodyTimeout, timeout_s=app.state.settings.body_timeout_s)
-    for module in (jobs, images, events, workers, limits):
-        app.include_router(module.router, prefix=API)
+    # every /api/v1 route needs a token (service/auth.py), but /healthz and signing in
+    for module in (jobs, images, events, workers, limits, tokens):
+        app.include_router(module.router, prefix=API, dependencies=[Depends(authenticate)],
+                           responses=AUTH_ERRORS)  # fmt: skip
+    app.include_router(tokens.session, prefix=API, responses=AUTH_ERRORS)
     app.include_router(health.router)
     app.include_router(health.router, prefix=API, include_in_schema=False)
     app.include_router(dashboard.router)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import signal
@@ -12,9 +11,19 @@ import threading
 import time
 from pathlib import Path
 
-from worker.queue import FINISHED, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES
+from worker.queue import HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES
 
-DEFAULT_SERVER = "http://127.0.0.1:8000"
+from .remote import (
+    TOKEN_FILE_NAME,
+    add_client_options,
+    add_token_command,
+    cmd_submit,
+    cmd_token,
+    submit,
+    write_token_file,
+)
+
+SECRETS = ("RAYFARM_ADMIN_TOKEN", "RAYFARM_TOKEN")  # never in a worker's environment
 
 
 def add_commands(sub) -> None:
@@ -49,12 +58,13 @@ def add_commands(sub) -> None:
 
     s = sub.add_parser("submit", help="upload a scene to a farm")
     s.add_argument("scene", help="scene document (.json/.yaml), .nff, or .zip")
-    s.add_argument("--server", default=os.environ.get("RAYFARM_SERVER", DEFAULT_SERVER))
+    add_client_options(s)
     s.add_argument("--wait", action="store_true", help="show progress until the job is done")
     s.add_argument("-o", "--output", help="download the image (.png or .exr); implies --wait")
     s.add_argument("--tile-size", type=int)
     s.add_argument("--priority", type=int)
     s.add_argument("--name")
+    add_token_command(sub)
 
 
 def redis_url() -> str:
@@ -78,14 +88,17 @@ def cmd_worker(args) -> int:
 
 
 # -- serve --------------------------------------------------------------------------------------
-def _server(host: str, port: int):
+def _server(host: str, port: int, admin_token: str | None = None):
     import uvicorn
+    from pydantic import SecretStr
 
     from service.app import create_app
     from service.settings import get_settings
     from service.timeouts import server_options
 
     settings = get_settings()
+    if admin_token is not None:  # rayfarm up's admin.token
+        settings = settings.model_copy(update={"admin_token": SecretStr(admin_token)})
     config = uvicorn.Config(
         create_app(settings),
         host=host,
@@ -105,21 +118,30 @@ def cmd_serve(args) -> int:
 
 # -- up -----------------------------------------------------------------------------------------
 def cmd_up(args) -> int:
+    from worker.keys import WORKER_ACL, WORKER_USER
     from worker.redis_server import RedisServer
 
     from .supervise import Supervisor
+    from .tokens import new_token
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
     data = Path(args.data).absolute()
     data.mkdir(parents=True, exist_ok=True)
     redis_srv = None
+    env = {k: v for k, v in os.environ.items() if k not in SECRETS}  # the workers'
     if "REDIS_URL" not in os.environ:
-        redis_srv = RedisServer(data / "redis").start()
+        # its own Redis: a random password for the API, and the workers' ACL user (the farm's
+        # keys and commands only), as docker-compose.yml and Kubernetes set them up
+        redis_srv = RedisServer(data / "redis", password=new_token(),
+                                users={WORKER_USER: (new_token(), WORKER_ACL)}).start()  # fmt: skip
         os.environ["REDIS_URL"] = redis_srv.url
+        env["REDIS_URL"] = redis_srv.user_url(WORKER_USER)
     os.environ.setdefault("RAYFARM_DATA", str(data / "images"))
-    server = _server(args.host, args.port)
+    env.setdefault("RAYFARM_DATA", os.environ["RAYFARM_DATA"])
+    token, created = _admin_token(data / TOKEN_FILE_NAME)
+    server = _server(args.host, args.port, admin_token=token)
     api = threading.Thread(target=server.run, name="api", daemon=True)
-    env = {**os.environ, "RAYFARM_LEASE_MS": str(args.lease_ms)}
+    env["RAYFARM_LEASE_MS"] = str(args.lease_ms)
     # the supervisor restarts dead workers and a dead Redis, and stops them all at the end
     farm = Supervisor([sys.executable, "-m", "service.cli", "worker"], max(0, args.workers), env,
                       redis_srv)  # fmt: skip
@@ -131,11 +153,18 @@ def cmd_up(args) -> int:
         api.start()
         base = f"http://{args.host}:{args.port}"
         _wait_healthy(base, timeout=30)
-        where = f"Redis {redis_srv.url} (data in {data / 'redis'})" if redis_srv else "REDIS_URL"
+        where = "REDIS_URL"
+        if redis_srv is not None:
+            where = f"Redis {redis_srv.address} (data in {data / 'redis'})"
         print(f"rayfarm is up: dashboard {base}/  ({len(farm.slots)} workers, {where})", flush=True)
+        if created:
+            print(f"admin token (shown once; kept in {data / TOKEN_FILE_NAME}, mode 0600):\n"
+                  f"  {token}", flush=True)  # fmt: skip
+        else:
+            print(f"admin token: in {data / TOKEN_FILE_NAME}", flush=True)
         if args.submit:
             out = Path(args.output) if args.output else None
-            code = submit(args.submit, base, wait=True, output=out)
+            code = submit(args.submit, base, token=token, wait=True, output=out)
             if args.exit_when_done:
                 return code
         print("Press Ctrl-C to stop.", flush=True)
@@ -151,6 +180,22 @@ def cmd_up(args) -> int:
             api.join(timeout=10)
         farm.stop()  # the workers finish their tiles, then Redis stops
     return 0
+
+
+def _admin_token(path: Path) -> tuple[str, bool]:
+    """The farm's admin token from its data folder, made there (0600) on first start; and
+    whether it was made now. The API registers it (as RAYFARM_ADMIN_TOKEN would)."""
+    from .tokens import new_token
+
+    try:
+        token = path.read_text(encoding="utf-8").strip()
+        if len(token) >= 32:
+            return token, False
+    except FileNotFoundError:
+        pass
+    token = new_token()
+    write_token_file(path, token)
+    return token, True
 
 
 def _interrupt(*_args) -> None:
@@ -171,124 +216,6 @@ def _wait_healthy(base: str, timeout: float) -> None:
     raise RuntimeError(f"the API at {base} did not become healthy in {timeout:.0f} s")
 
 
-# -- submit -------------------------------------------------------------------------------------
-def scene_files(path: Path) -> tuple[str, list[tuple[str, bytes]]]:
-    """(content type of the scene part, [(relative path, bytes)] of the files it references)."""
-    suffix = path.suffix.lower()
-    if suffix == ".zip":
-        return "application/zip", []
-    if suffix == ".nff":
-        return "text/plain", []
-    from tracer.loading import load_scene
-    from tracer.scene import SceneError
-
-    try:
-        scene = load_scene(path)
-    except SceneError as err:  # let the server report it the same way; send no assets
-        del err
-        return "application/json", []
-    assets = []
-    for obj in scene.objects:
-        if obj.type == "mesh":
-            assets.append((obj.path, (path.parent / obj.path).read_bytes()))
-            for extra in _gltf_buffers(path.parent / obj.path):
-                rel = str(Path(obj.path).parent / extra.name)
-                assets.append((rel, extra.read_bytes()))
-    kind = "application/x-yaml" if suffix in (".yaml", ".yml") else "application/json"
-    return kind, assets
-
-
-def _gltf_buffers(mesh: Path) -> list[Path]:
-    if mesh.suffix.lower() != ".gltf":
-        return []
-    doc = json.loads(mesh.read_text())
-    return [mesh.parent / b["uri"] for b in doc.get("buffers", []) if "uri" in b
-            and not b["uri"].startswith("data:")]  # fmt: skip
-
-
-def submit(
-    scene: str,
-    server: str,
-    *,
-    wait: bool = False,
-    output: Path | None = None,
-    tile_size: int | None = None,
-    priority: int | None = None,
-    name: str | None = None,
-) -> int:
-    """Upload a scene; optionally wait with a progress bar and download the image."""
-    import httpx
-
-    path = Path(scene)
-    try:
-        kind, assets = scene_files(path)
-        body = path.read_bytes()
-    except OSError as err:
-        print(f"rayfarm: cannot read {scene}: {err}", file=sys.stderr)
-        return 2
-    fields = {k: str(v) for k, v in (("tile_size", tile_size), ("priority", priority),
-                                     ("name", name or path.stem)) if v is not None}  # fmt: skip
-    files = [("scene", (path.name, body, kind))]
-    files += [("assets", (rel, data, "application/octet-stream")) for rel, data in assets]
-    api = server.rstrip("/") + "/api/v1"
-    try:
-        r = httpx.post(f"{api}/jobs", data=fields, files=files, timeout=120)
-    except httpx.HTTPError as err:
-        print(f"rayfarm: cannot reach {server}: {err}", file=sys.stderr)
-        return 2
-    if r.status_code != 201:
-        print(f"rayfarm: the server refused {scene} ({r.status_code}):", file=sys.stderr)
-        print(_explain(r), file=sys.stderr)
-        return 1
-    job = r.json()
-    print(f"job {job['id']} queued: {job['tiles_total']} tiles; {server.rstrip('/')}/",
-          flush=True)  # fmt: skip
-    if not (wait or output):
-        return 0
-    job = _wait(api, job)
-    if job["status"] != "done":
-        print(f"job {job['id']} {job['status']}: {job.get('error') or ''}", file=sys.stderr)
-        return 1
-    if output:
-        fmt = "exr" if output.suffix.lower() == ".exr" else "png"
-        img = httpx.get(f"{api}/jobs/{job['id']}/image", params={"format": fmt}, timeout=120)
-        img.raise_for_status()
-        output.parent.mkdir(parents=True, exist_ok=True)
-        output.write_bytes(img.content)
-        print(f"image written to {output}", flush=True)
-    return 0
-
-
-def _explain(r) -> str:
-    try:
-        body = r.json()
-    except ValueError:
-        return r.text
-    lines = [str(body.get("detail", ""))]
-    for e in body.get("errors", []) or []:
-        lines.append(f"  {e.get('loc')}: {e.get('msg')}")
-    return "\n".join(x for x in lines if x)
-
-
-def _wait(api: str, job: dict) -> dict:
-    import httpx
-    from tqdm import tqdm
-
-    with tqdm(total=job["tiles_total"], unit="tile", desc=job["id"], mininterval=0.5) as bar:
-        while True:
-            job = httpx.get(f"{api}/jobs/{job['id']}", timeout=30).json()
-            bar.update(job["tiles_done"] - bar.n)
-            if job["status"] in FINISHED:
-                return job
-            time.sleep(0.3)
-
-
-def cmd_submit(args) -> int:
-    out = Path(args.output) if args.output else None
-    return submit(args.scene, args.server, wait=args.wait, output=out, tile_size=args.tile_size,
-                  priority=args.priority, name=args.name)  # fmt: skip
-
-
 def cmd_bench(args) -> int:
     """Run bench/<which>.py's main from the source tree (bench/ is not installed)."""
     import importlib.util
@@ -306,7 +233,7 @@ def cmd_bench(args) -> int:
 
 
 COMMANDS = {"up": cmd_up, "serve": cmd_serve, "worker": cmd_worker, "submit": cmd_submit,
-            "bench": cmd_bench}  # fmt: skip
+            "token": cmd_token, "bench": cmd_bench}  # fmt: skip
 
 
 def _version() -> str:

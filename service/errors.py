@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from worker.queue import valid_job_id
+from worker.keys import valid_job_id
 
 SHOWN_ID = 64  # an id is quoted in a 404 up to this many characters
 
@@ -20,12 +20,15 @@ class ApiError(Exception):
         status_code: int,
         detail: str,
         errors: list[dict[str, Any]] | None = None,
+        *,
+        headers: dict[str, str] | None = None,
         **extra: Any,
     ) -> None:
         super().__init__(detail)
         self.status_code = status_code
         self.detail = detail
         self.errors = errors if errors is not None else []
+        self.headers = headers  # sent with the answer (WWW-Authenticate on a 401)
         self.extra = extra
 
     def body(self) -> dict[str, Any]:

@@ -23,7 +23,8 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApiError)
     async def _api_error(_request: Request, exc: ApiError) -> JSONResponse:
         # after a 408 the rest of the body is not read: the connection cannot be reused
-        headers = {"Connection": "close"} if exc.status_code == 408 else None
+        headers = {"Connection": "close"} if exc.status_code == 408 else {}
+        headers.update(exc.headers or {})
         return JSONResponse(exc.body(), status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(RequestValidationError)

@@ -14,7 +14,15 @@ from tracer.scene import Scene
 from .errors import error_at
 from .settings import MAX_TILE, PRIORITY, Settings
 
-JOB_LIMITS = ("max_pixels", "max_tiles", "max_spp", "max_depth", "max_samples", "max_live_jobs")
+JOB_LIMITS = (
+    "max_pixels",
+    "max_tiles",
+    "max_spp",
+    "max_depth",
+    "max_samples",
+    "max_live_jobs",
+    "max_farm_jobs",
+)
 UPLOAD_LIMITS = ("max_upload_bytes", "max_unpacked_bytes", "max_zip_entries")
 TIMEOUTS = ("header_timeout_s", "body_timeout_s")
 
@@ -54,13 +62,16 @@ def check_cost(scene: Scene, tile_size: int, settings: Settings) -> None:
                     f"pixels x samples = {pixels} x {spp} = {pixels * spp}")  # fmt: skip
 
 
-def check_live_jobs(live: int, settings: Settings) -> None:
-    """The 422 when `live` jobs are queued or rendering already (max_live_jobs)."""
-    if live >= settings.max_live_jobs:
-        msg = (f"{live} live jobs (queued or rendering) already: a new one exceeds the "
-               f"server's limit max_live_jobs = {settings.max_live_jobs}")  # fmt: skip
-        raise error_at(422, "jobs", msg, f"too many jobs: {msg}", limit="max_live_jobs",
-                       value=settings.max_live_jobs)  # fmt: skip
+def check_live_jobs(mine: int, farm: int, settings: Settings) -> None:
+    """The 422 when the submitter has `mine` live (queued or rendering) jobs already, its limit
+    (max_live_jobs), or the farm has `farm` (max_farm_jobs, every user's)."""
+    for live, limit, whose in ((mine, "max_live_jobs", "of yours"), (farm, "max_farm_jobs",
+                                                                       "on the farm")):  # fmt: skip
+        value = getattr(settings, limit)
+        if live >= value:
+            msg = (f"{live} live jobs (queued or rendering) {whose} already: a new one exceeds "
+                   f"the server's limit {limit} = {value}")  # fmt: skip
+            raise error_at(422, "jobs", msg, f"too many jobs: {msg}", limit=limit, value=value)
 
 
 def limits_view(settings: Settings) -> dict[str, Any]:

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SecretStr
 
 MiB = 1024 * 1024
 MAX_TILE = 1024  # the largest tile edge a job may ask for
@@ -31,9 +31,15 @@ ENV = {
     "RAYFARM_MAX_DEPTH": "max_depth",
     "RAYFARM_MAX_SAMPLES": "max_samples",
     "RAYFARM_MAX_LIVE_JOBS": "max_live_jobs",
+    "RAYFARM_MAX_FARM_JOBS": "max_farm_jobs",
     "RAYFARM_HEADER_TIMEOUT_S": "header_timeout_s",
     "RAYFARM_BODY_TIMEOUT_S": "body_timeout_s",
+    # authentication (service/auth.py, service/tokens.py)
+    "RAYFARM_ADMIN_TOKEN": "admin_token",
+    "RAYFARM_SESSION_TTL_S": "session_ttl_s",
+    "RAYFARM_TRUSTED_ORIGINS": "trusted_origins",
 }
+LISTS = ("trusted_origins",)  # comma-separated in the environment
 
 
 class Settings(BaseModel):
@@ -61,22 +67,30 @@ class Settings(BaseModel):
     max_spp: int = Field(4096, ge=1)  # image.spp, and image.adaptive.max_spp
     max_depth: int = Field(64, ge=0)  # image.max_depth (the scene model itself has no bound)
     max_samples: int = Field(1 << 34, ge=1)  # pixels x samples per pixel (max_spp if adaptive)
-    # live (queued or rendering) jobs: "per user" in the contract; there are no users yet, so
-    # this counts the farm's live jobs
-    max_live_jobs: int = Field(1000, ge=1)
+    max_live_jobs: int = Field(1000, ge=1)  # live (queued or rendering) jobs of one token name
+    max_farm_jobs: int = Field(10_000, ge=1)  # live jobs of all users (the reconciler's reach)
     header_timeout_s: float = Field(10.0, gt=0)  # a request's head must arrive within this
     body_timeout_s: float = Field(30.0, gt=0)  # longest wait for the next chunk of a body
+    # -- authentication: a token named "admin" with this value is made sure of at start (a
+    # Kubernetes Secret, say; changing it rotates the token); at least 32 characters
+    admin_token: SecretStr | None = Field(None, min_length=32)
+    session_ttl_s: float = Field(24 * 3600.0, gt=0)  # a dashboard session unused this long ends
+    # origins besides the Host a request was sent to that may change state (a proxy that
+    # rewrites Host): "https://farm.example.com"
+    trusted_origins: tuple[str, ...] = ()
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:
         """Settings from the environment; unset variables keep their defaults."""
         env = os.environ if environ is None else environ
-        values: dict[str, str | bool] = {}
+        values: dict[str, str | bool | tuple[str, ...]] = {}
         for var, field in ENV.items():
             raw = env.get(var)
             if raw is None or raw == "":
                 continue
-            if field == "assembler":
+            if field in LISTS:
+                values[field] = tuple(x.strip() for x in raw.split(",") if x.strip())
+            elif field == "assembler":
                 values[field] = raw.strip().lower() not in ("0", "false", "no", "off")
             else:
                 values[field] = raw

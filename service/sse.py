@@ -118,14 +118,41 @@ async def job_events(
                 yield ": keep-alive\n\n"
 
 
+class _Owners:
+    """Whose job each farm event is about, read once per job (a job's owner never changes), so
+    that a user's farm stream shows its own jobs only. None: an admin's, every job."""
+
+    CACHE = 10_000  # jobs remembered; past it the cache starts again
+
+    def __init__(self, queue: Queue, owner: str | None, limiter: anyio.CapacityLimiter) -> None:
+        self.queue, self.owner, self.limiter = queue, owner, limiter
+        self.known: dict[str, str | None] = {}
+
+    def _read(self, jobs: set[str]) -> dict[str, str | None]:
+        return {j: self.queue.job_owner(j) for j in jobs}
+
+    async def shown(self, events: list[Event]) -> list[Event]:
+        if self.owner is None:
+            return events
+        new = {f.get("job", "") for _, f in events} - self.known.keys()
+        if new:
+            if len(self.known) + len(new) > self.CACHE:
+                self.known.clear()
+            self.known |= await anyio.to_thread.run_sync(self._read, new, limiter=self.limiter)
+        return [(i, f) for i, f in events if self.known.get(f.get("job", "")) == self.owner]
+
+
 async def farm_events(
     queue: Queue,
     broker: StreamBroker,
     last_id: str | None,
     limiter: anyio.CapacityLimiter,
     keepalive_s: float = 15.0,
+    owner: str | None = None,
 ) -> AsyncIterator[str]:
-    """Farm-wide events (job status changes) after last_id, or from now on. Never ends."""
+    """Farm-wide events (job status changes) after last_id, or from now on. Never ends. With
+    `owner`, only the events of that owner's jobs."""
+    owners = _Owners(queue, owner, limiter)
     async with broker.subscribe(None) as sub:
         last = last_id or await anyio.to_thread.run_sync(queue.last_event_id, None, limiter=limiter)
         yield "retry: 2000\n\n"
@@ -133,8 +160,9 @@ async def farm_events(
             events = await anyio.to_thread.run_sync(
                 queue.events, None, last, DRAIN_MS, limiter=limiter
             )
-            for event_id, fields in events:
-                last = event_id
+            if events:
+                last = events[-1][0]
+            for event_id, fields in await owners.shown(events):
                 yield format_event(event_id, fields)[1]
             if events:
                 continue
@@ -142,6 +170,7 @@ async def farm_events(
             async for event_id, fields in _live(sub, last, keepalive_s):
                 quiet = False
                 last = event_id
-                yield format_event(event_id, fields)[1]
+                for shown in await owners.shown([(event_id, fields)]):
+                    yield format_event(*shown)[1]
             if quiet:
                 yield ": keep-alive\n\n"

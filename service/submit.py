@@ -142,10 +142,12 @@ def _check_scene(
     return CheckedScene(scene, digest, canonical_json(scene).decode(), used)
 
 
-def submit_job(queue: Queue, upload: Upload, options: JobOptions, settings: Settings) -> str:
+def submit_job(
+    queue: Queue, upload: Upload, options: JobOptions, settings: Settings, owner: str = ""
+) -> str:
     """Validate (the scene, and its cost against the settings' limits), store the scene, create
     the job; returns the job id. Nothing is stored on any error. Blocking: run in a thread."""
-    check_live_jobs(len(queue.active_jobs(limit=settings.max_live_jobs)), settings)
+    check_live_jobs(queue.live_jobs_of(owner), queue.live_job_count(), settings)
     with tempfile.TemporaryDirectory(prefix="rayfarm-upload-") as tmp:
         checked = check_scene(
             upload, Path(tmp), lambda scene: check_cost(scene, options.tile_size, settings)
@@ -163,4 +165,5 @@ def submit_job(queue: Queue, upload: Upload, options: JobOptions, settings: Sett
         priority=options.priority,
         spp=image.spp,
         max_depth=image.max_depth,
+        owner=owner,
     )

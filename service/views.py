@@ -34,6 +34,7 @@ class Job(BaseModel):
     tile_size: int
     priority: int
     scene: str = Field(description="the scene's content hash")
+    owner: str | None = Field(None, description="the name of the token that submitted it")
 
 
 class JobTiles(BaseModel):
@@ -77,7 +78,7 @@ class Limits(BaseModel):
     jobs: dict[str, int] = Field(
         description="what one job may cost: max_pixels (width x height), max_tiles, max_spp "
         "(image.spp or image.adaptive.max_spp), max_depth, max_samples (pixels x samples), "
-        "max_live_jobs (queued or rendering, farm-wide)"
+        "max_live_jobs (queued or rendering, per token name), max_farm_jobs (live, all users)"
     )
     uploads: dict[str, int] = Field(
         description="max_upload_bytes (the body), max_unpacked_bytes (a zip), max_zip_entries"
@@ -128,6 +129,7 @@ def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
         "tile_size": rec["tile_size"],
         "priority": rec["priority"],
         "scene": rec["scene"],
+        "owner": rec.get("owner") or None,
     }
 
 

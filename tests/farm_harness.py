@@ -26,9 +26,11 @@ import httpx
 import numpy as np
 import redis
 import uvicorn
+from pydantic import SecretStr
 
 from service.app import create_app
 from service.settings import Settings
+from service.tokens import ADMIN_NAME, Role, TokenStore, new_token
 from tracer.identity import canonical_json, scene_hash
 from tracer.loading import load_scene
 from tracer.render import render_image
@@ -50,7 +52,11 @@ class ApiServer:
     restart."""
 
     def __init__(self, settings: Settings) -> None:
+        if settings.admin_token is None:  # every API call needs a token: the tests' admin
+            settings = settings.model_copy(update={"admin_token": SecretStr(new_token())})
         self.settings = settings
+        self.token = settings.admin_token.get_secret_value()
+        self._tokens = TokenStore(redis.Redis.from_url(settings.redis_url))
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.server: uvicorn.Server | None = None
@@ -75,6 +81,25 @@ class ApiServer:
                 pass
             time.sleep(0.05)
         raise RuntimeError(f"the API did not start on {self.url}")
+
+    @property
+    def headers(self) -> dict[str, str]:
+        """The admin token's Authorization header (registered again first: tests flush Redis)."""
+        return {"Authorization": f"Bearer {self.admin_token()}"}
+
+    def admin_token(self) -> str:
+        self._tokens.ensure(ADMIN_NAME, Role.ADMIN, self.token)
+        return self.token
+
+    def user_token(self, name: str, role: Role = Role.USER) -> str:
+        """A new token named `name` (an old one of that name is replaced)."""
+        return self._tokens.create(name, role, replace=True)
+
+    def client(self, path: str = "", token: str | None = None, **kwargs) -> httpx.Client:
+        """An httpx client of the API at url + path, with a token (default: the admin's)."""
+        kwargs.setdefault("timeout", 30)
+        auth = {"Authorization": f"Bearer {token or self.admin_token()}"}
+        return httpx.Client(base_url=self.url + path, headers=auth, **kwargs)
 
     def stop(self) -> None:
         if self.server is not None:

@@ -1,36 +1,7 @@
 """The farm's Redis protocol: every key, every message, every state change. Nothing else in the
 project talks to these keys directly.
 
-Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
-
-    rf:jobs                ZSET    job id → created_at (epoch ms); listings are newest first
-    rf:active              ZSET    job id → priority; jobs whose tiles workers take (higher first,
-                                   then older first)
-    rf:job:{id}            HASH    the job record, fields JOB_FIELDS (strings in Redis)
-    rf:job:{id}:tiles      STREAM  the job's outstanding tiles, consumer group GROUP;
-                                   entry = TILE_FIELDS (plain strings). Entries are deleted when
-                                   committed, never trimmed (trimming would drop pending ones).
-    rf:job:{id}:done       SET     committed tile indices: first writer wins
-    rf:job:{id}:pixels     HASH    tile index → raw little-endian float32 RGB, row-major (h, w, 3)
-                                   (worker/pixels.py); tiles as tracer.tiles.tile_grid
-    rf:job:{id}:events     STREAM  the job's events for SSE (tile|status), capped ~EVENTS_MAXLEN
-    rf:job:{id}:scan       HASH    the reconciler's pass over a job with tiles missing: rev,
-                                   phase (stream|tiles), cursor (reconcile.lua)
-    rf:job:{id}:seen       SET     tile indices that pass found in the stream
-    rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
-                                   written once per content hash (SET NX), shared by jobs; it
-                                   expires SCENE_GRACE_MS after its last job is deleted
-    rf:scene:{hash}:jobs   SET     the jobs that use the scene
-    rf:finished            ZSET    finished job id → finished_at (epoch ms), for the sweep
-    rf:assemble            SET     jobs whose tiles are all committed, for the assembler
-    rf:assemble:wake       LIST    job ids pushed (WAKE_MAXLEN kept) when a job joins rf:assemble:
-                                   the assembler blocks on it (BLPOP) instead of polling
-    rf:dead                STREAM  dead letters: job, tile, deliveries, consumer, error
-    rf:events              STREAM  farm-wide events (job status changes), capped ~EVENTS_MAXLEN
-    rf:workers             ZSET    worker id → last heartbeat (epoch ms)
-    rf:worker:{id}         HASH    host, pid, started_at, current, tiles_done, rays, busy_s
-    rf:worker:{id}:alive   STRING  "1" with a TTL of ALIVE_BEATS heartbeats: gone = dead
-    rf:stats               HASH    farm counters: tiles_done, dead_letters, tile_s:<bucket>
+The keys are named in worker/keys.py.
 
 Delivery is at least once (a stream entry is pending on one consumer until acknowledged, and is
 reclaimed by another with XAUTOCLAIM once idle past the lease); results are exactly once: the
@@ -45,8 +16,6 @@ caps) are defined here and passed in with every call, never written in the Lua.
 from __future__ import annotations
 
 import json
-import re
-import secrets
 import time
 from dataclasses import dataclass
 from enum import StrEnum
@@ -56,6 +25,32 @@ import msgpack
 import redis
 
 from tracer.tiles import tile_grid
+
+from .keys import (
+    K_ACTIVE,
+    K_ASSEMBLE,
+    K_DEAD,
+    K_EVENTS,
+    K_FINISHED,
+    K_JOBS,
+    K_STATS,
+    K_WAKE,
+    K_WORKERS,
+    k_alive,
+    k_done,
+    k_events,
+    k_job,
+    k_owner_jobs,
+    k_owner_live,
+    k_pixels,
+    k_scan,
+    k_scene,
+    k_scene_jobs,
+    k_seen,
+    k_tiles,
+    k_worker,
+    new_job_id,
+)
 
 GROUP = "workers"  # the tile streams' consumer group
 EVENTS_MAXLEN = 10_000  # the events streams' approximate cap (XADD MAXLEN ~), per job and farm
@@ -86,59 +81,9 @@ FINISHED = (Status.DONE, Status.FAILED, Status.CANCELLED)
 
 JOB_FIELDS = (
     "id name status tiles_total tiles_done created_at started_at finished_at error scene "
-    "width height tile_size priority revision rays worker_seconds spp max_depth"
+    "width height tile_size priority revision rays worker_seconds spp max_depth owner"
 ).split()
 TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene")
-
-
-# -- key names -----------------------------------------------------------------------------------
-def k_job(job: str) -> str:
-    return f"rf:job:{job}"
-
-
-def k_tiles(job: str) -> str:
-    return f"rf:job:{job}:tiles"
-
-
-def k_done(job: str) -> str:
-    return f"rf:job:{job}:done"
-
-
-def k_pixels(job: str) -> str:
-    return f"rf:job:{job}:pixels"
-
-
-def k_events(job: str) -> str:
-    return f"rf:job:{job}:events"
-
-
-def k_scan(job: str) -> str:
-    return f"rf:job:{job}:scan"
-
-
-def k_seen(job: str) -> str:
-    return f"rf:job:{job}:seen"
-
-
-def k_scene(scene: str) -> str:
-    return f"rf:scene:{scene}"
-
-
-def k_scene_jobs(scene: str) -> str:
-    return f"rf:scene:{scene}:jobs"
-
-
-def k_worker(worker: str) -> str:
-    return f"rf:worker:{worker}"
-
-
-def k_alive(worker: str) -> str:
-    return f"rf:worker:{worker}:alive"
-
-
-K_JOBS, K_ACTIVE, K_ASSEMBLE, K_DEAD = "rf:jobs", "rf:active", "rf:assemble", "rf:dead"
-K_WAKE, K_FINISHED = "rf:assemble:wake", "rf:finished"
-K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
 
 
 # -- scripts (atomic state changes) --------------------------------------------------------------
@@ -184,18 +129,6 @@ def _s(x) -> str:
 
 def now_s() -> float:
     return time.time()
-
-
-JOB_ID = re.compile(r"[0-9a-f]{12}")  # new_job_id's format: 6 random bytes as lowercase hex
-
-
-def new_job_id() -> str:
-    return secrets.token_hex(6)
-
-
-def valid_job_id(value: str) -> bool:
-    """Whether a client's string is a well-formed job id (only such strings go into key names)."""
-    return isinstance(value, str) and JOB_ID.fullmatch(value) is not None
 
 
 class _Script:
@@ -257,6 +190,7 @@ class Queue:
         priority: int = 0,
         spp: int = 1,
         max_depth: int = 0,
+        owner: str = "",
         job_id: str | None = None,
     ) -> str:
         """Queue every tile of a new job; the scene must be stored. The tiles go in batches of
@@ -270,7 +204,7 @@ class Queue:
             "tiles_done": 0, "created_at": repr(created), "started_at": "", "finished_at": "",
             "error": "", "scene": scene_hash, "width": width, "height": height,
             "tile_size": tile_size, "priority": priority, "revision": 1, "rays": 0,
-            "worker_seconds": 0, "spp": spp, "max_depth": max_depth,
+            "worker_seconds": 0, "spp": spp, "max_depth": max_depth, "owner": owner,
         }  # fmt: skip
         self.r.xgroup_create(k_tiles(job), GROUP, id="0", mkstream=True)
         for a in range(0, len(rects), CREATE_BATCH):
@@ -280,6 +214,9 @@ class Queue:
         p = self.r.pipeline(transaction=True)
         p.hset(k_job(job), mapping=record)
         p.zadd(K_JOBS, {job: int(created * 1000)})
+        if owner:
+            p.zadd(k_owner_jobs(owner), {job: int(created * 1000)})
+            p.sadd(k_owner_live(owner), job)
         p.sadd(k_scene_jobs(scene_hash), job)
         p.persist(k_scene(scene_hash))  # kept again if its last job was just deleted
         p.zadd(K_ACTIVE, {job: priority})
@@ -306,9 +243,31 @@ class Queue:
             out[k] = float(f[k]) if f.get(k) else None
         return out
 
-    def job_ids(self, offset: int = 0, limit: int = 100) -> list[str]:
-        """Newest first."""
-        return [_s(j) for j in self.r.zrevrange(K_JOBS, offset, offset + limit - 1)]
+    def job_ids(self, offset: int = 0, limit: int = 100, owner: str | None = None) -> list[str]:
+        """Newest first: the farm's jobs, or one owner's."""
+        key = K_JOBS if owner is None else k_owner_jobs(owner)
+        return [_s(j) for j in self.r.zrevrange(key, offset, offset + limit - 1)]
+
+    def job_owner(self, job: str) -> str | None:
+        """The job's owner ("" for a job from before tokens), None if there is no such job."""
+        owner = self.r.hget(k_job(job), "owner")
+        return _s(owner) if owner is not None else (None if not self.r.exists(k_job(job)) else "")
+
+    def live_jobs_of(self, owner: str) -> int:
+        """How many of the owner's jobs are queued or rendering; forgets the others."""
+        jobs = [_s(j) for j in self.r.smembers(k_owner_live(owner))]
+        p = self.r.pipeline(transaction=False)
+        for j in jobs:
+            p.hget(k_job(j), "status")
+        gone = [j for j, st in zip(jobs, p.execute() if jobs else [], strict=True)
+                if st is None or _s(st) not in LIVE]  # fmt: skip
+        if gone:
+            self.r.srem(k_owner_live(owner), *gone)
+        return len(jobs) - len(gone)
+
+    def live_job_count(self) -> int:
+        """Live jobs of the farm (every owner's)."""
+        return int(self.r.zcard(K_ACTIVE))
 
     def cancel(self, job: str) -> str:
         """Cancel a live job: its queued tiles are dropped, running ones will be discarded.
@@ -338,9 +297,10 @@ class Queue:
     def delete(self, job: str) -> bool:
         """Remove a finished job and all its data, and its scene once no job uses it (after
         scene_grace_ms). False if it is still live or unknown."""
-        scene = _s(self.r.hget(k_job(job), "scene") or "")
+        scene, owner = (_s(x or "") for x in self.r.hmget(k_job(job), ["scene", "owner"]))
         keys = [k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job), k_scan(job),
-                k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene)]  # fmt: skip
+                k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene),
+                k_owner_jobs(owner), k_owner_live(owner)]  # fmt: skip
         return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
 
     def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:

@@ -50,6 +50,12 @@ LOG_TAIL_LINES = 30
 _PR_SET_PDEATHSIG = 1
 
 
+def _quoted(value: str) -> str:
+    """A config-file argument in double quotes, its backslashes and quotes escaped."""
+    escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{escaped}"'
+
+
 class RedisServerError(RuntimeError):
     """No usable redis-server binary, or the server failed to start."""
 
@@ -133,12 +139,14 @@ class RedisServer:
         appendonly: bool = True,
         password: str | None = None,
         binary: str | None = None,
+        users: dict[str, tuple[str, str]] | None = None,
     ) -> None:
         self.data_dir = Path(data_dir).absolute()
         self._auto_port = port is None
         self.port = free_port() if port is None else port
         self.appendonly = appendonly
         self.password = password
+        self.users = dict(users or {})  # ACL user -> (password, rules), besides `default`
         self.binary = binary or find_redis_server()
         self._proc: subprocess.Popen | None = None
 
@@ -152,6 +160,16 @@ class RedisServer:
     def url(self) -> str:
         auth = f":{quote(self.password, safe='')}@" if self.password else ""
         return f"redis://{auth}{HOST}:{self.port}/0"
+
+    def user_url(self, user: str) -> str:
+        """The URL of one of the ACL users (`users`)."""
+        password = self.users[user][0]
+        return f"redis://{quote(user, safe='')}:{quote(password, safe='')}@{HOST}:{self.port}/0"
+
+    @property
+    def address(self) -> str:
+        """host:port, with no credentials (for messages)."""
+        return f"{HOST}:{self.port}"
 
     @property
     def log_path(self) -> Path:
@@ -171,9 +189,26 @@ class RedisServer:
 
     # -- life cycle ---------------------------------------------------------------------------
 
+    @property
+    def auth_conf(self) -> Path:
+        return self.data_dir / "auth.conf"
+
+    def _write_auth_conf(self) -> None:
+        """The password and ACL users in a config file only we can read (mode 0600), so that
+        no password is on the server's command line (which `ps` shows every local user)."""
+        lines = [f"requirepass {_quoted(self.password)}"] if self.password else []
+        for user, (password, rules) in self.users.items():
+            lines.append(f"user {user} reset on {_quoted('>' + password)} {rules}")
+        self.auth_conf.unlink(missing_ok=True)
+        fd = os.open(self.auth_conf, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write("\n".join(lines) + "\n")
+
     def command_line(self) -> list[str]:
+        auth = [str(self.auth_conf)] if self.password or self.users else []
         args = [
             self.binary,
+            *auth,
             "--bind", HOST,
             "--port", str(self.port),
             "--dir", str(self.data_dir),
@@ -184,8 +219,6 @@ class RedisServer:
             "--logfile", str(self.log_path),
             "--protected-mode", "yes",
         ]  # fmt: skip
-        if self.password:
-            args += ["--requirepass", self.password]
         return args
 
     def start(self, timeout: float = START_TIMEOUT) -> RedisServer:
@@ -193,6 +226,8 @@ class RedisServer:
         if self.running:
             return self
         self.data_dir.mkdir(parents=True, exist_ok=True)
+        if self.password or self.users:
+            self._write_auth_conf()
         for attempt in range(PORT_ATTEMPTS if self._auto_port else 1):
             if attempt:
                 self.port = free_port()

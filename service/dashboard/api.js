@@ -23,6 +23,10 @@ export class ApiError extends Error {
   }
 }
 
+// What to do when the API answers 401 (the session ended): signin.js sets it.
+let onUnauthorized = () => {};
+export const whenUnauthorized = (fn) => { onUnauthorized = fn; };
+
 /** fetch + JSON; throws ApiError (status 0 when the API is unreachable). */
 export async function api(path, options = {}) {
   let response;
@@ -35,7 +39,10 @@ export async function api(path, options = {}) {
   const text = await response.text();
   let body = null;
   try { body = text ? JSON.parse(text) : null; } catch (e) { body = { detail: text }; }
-  if (!response.ok) throw new ApiError(response.status, body);
+  if (!response.ok) {
+    if (response.status === 401 && path !== "/session") onUnauthorized();
+    throw new ApiError(response.status, body);
+  }
   return body;
 }
 

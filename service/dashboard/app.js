@@ -1,11 +1,13 @@
 // The dashboard: wires the job list, the job view, workers, the chart and the submit form to the
 // API. Live over SSE (/api/v1/events for the farm, the open job's own stream); the only polls are
-// /workers every 2 s and the job list on status events (and every 2 s while jobs are live).
+// /workers every 2 s (for an admin) and the job list on status events (and every 2 s while jobs
+// are live). Nothing is asked of the API before the page is signed in (signin.js).
 
-import { Stream, api, serverNow } from "./api.js";
+import { Stream, api, serverNow, whenUnauthorized } from "./api.js";
 import { ThroughputChart } from "./chart.js";
 import { JobList } from "./jobs.js";
 import { JobView } from "./jobview.js";
+import { sessionEnded, showSession, signIn } from "./signin.js";
 import { SubmitForm } from "./submit.js";
 import { $, count, isLive, rate, setText } from "./util.js";
 import { WorkerTable } from "./workers.js";
@@ -98,8 +100,10 @@ function onFarmStatus() { // coalesce bursts of status events into one listing
   statusTimer = setTimeout(refreshJobs, 150);
 }
 
-// -- workers ------------------------------------------------------------------------------------
+// -- workers (an admin's view: a user's token sees its own jobs only) -----------------------------
+let showWorkers = true;
 async function pollWorkers() {
+  if (!showWorkers) return;
   try {
     const ws = await api("/workers");
     workers.set(ws);
@@ -121,37 +125,45 @@ function summary() {
   setText($("#sum-rps"), count(now.rays, 3));
 }
 
-// -- live ---------------------------------------------------------------------------------------
-new Stream("/events", { status: onFarmStatus }, (state) => {
-  streamState("farm", state);
-  if (state !== "live") return;
-  refreshJobs(); // catch up on what we missed
+// -- live, once signed in -----------------------------------------------------------------------
+function start(me) {
+  showSession(me);
+  whenUnauthorized(sessionEnded);
+  showWorkers = me.role === "admin";
+  $("#workers-card").hidden = !showWorkers;
+  new Stream("/events", { status: onFarmStatus }, (state) => {
+    streamState("farm", state);
+    if (state !== "live") return;
+    refreshJobs(); // catch up on what we missed
+    pollWorkers();
+    if (view.pendingId && !view.job) { // the job could not be loaded while the API was away
+      const id = view.pendingId;
+      view.clear();
+      view.open(id);
+    }
+  });
+
+  setInterval(() => {
+    if (document.hidden) return;
+    pollWorkers();
+    if (list.anyLive()) refreshJobs();
+    else chart.add(serverNow(), totals.tiles, totals.rays);
+  }, POLL_MS);
+
+  setInterval(() => { // clocks: ages, durations, ETAs
+    if (document.hidden) return;
+    list.draw();
+    workers.draw();
+    view.tick();
+  }, 1000);
+
+  document.addEventListener("visibilitychange", () => {
+    if (!document.hidden) { refreshJobs(); pollWorkers(); }
+  });
+
+  route();
+  refreshJobs();
   pollWorkers();
-  if (view.pendingId && !view.job) { // the job could not be loaded while the API was away
-    const id = view.pendingId;
-    view.clear();
-    view.open(id);
-  }
-});
+}
 
-setInterval(() => {
-  if (document.hidden) return;
-  pollWorkers();
-  if (list.anyLive()) refreshJobs();
-  else chart.add(serverNow(), totals.tiles, totals.rays);
-}, POLL_MS);
-
-setInterval(() => { // clocks: ages, durations, ETAs
-  if (document.hidden) return;
-  list.draw();
-  workers.draw();
-  view.tick();
-}, 1000);
-
-document.addEventListener("visibilitychange", () => {
-  if (!document.hidden) { refreshJobs(); pollWorkers(); }
-});
-
-route();
-refreshJobs();
-pollWorkers();
+signIn().then(start);

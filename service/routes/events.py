@@ -8,8 +8,9 @@ from fastapi import APIRouter, Depends, Header, Query
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
+from ..auth import PrincipalDep, owned_job
 from ..deps import BrokerDep, LimiterDep, QueueDep, SettingsDep
-from ..errors import error_at, job_or_404
+from ..errors import error_at
 from ..sse import farm_events, job_events, valid_last_id
 from ..views import ErrorBody
 
@@ -56,12 +57,13 @@ async def job_event_stream(
     limiter: LimiterDep,
     settings: SettingsDep,
     start: ResumeDep,
+    principal: PrincipalDep,
 ) -> StreamingResponse:
     """`event: tile` data {tile, rect [x0,y0,x1,y1], worker, tiles_done}; `event: status` data
     {status, error}. `id:` is the Redis stream id: send it back as Last-Event-ID (or
     ?last_event_id=) to resume. The stream ends after the final status (done, failed,
     cancelled)."""
-    await run_in_threadpool(job_or_404, queue, job_id)
+    await run_in_threadpool(owned_job, queue, job_id, principal)
     events = job_events(queue, broker, job_id, start, limiter, settings.keepalive_s)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)
 
@@ -78,6 +80,9 @@ async def farm_event_stream(
     limiter: LimiterDep,
     settings: SettingsDep,
     start: ResumeDep,
+    principal: PrincipalDep,
 ) -> StreamingResponse:
-    events = farm_events(queue, broker, start, limiter, settings.keepalive_s)
+    """A user sees its own jobs' changes; an admin every job's."""
+    owner = None if principal.admin else principal.name
+    events = farm_events(queue, broker, start, limiter, settings.keepalive_s, owner)
     return StreamingResponse(events, media_type="text/event-stream", headers=SSE_HEADERS)

@@ -9,8 +9,9 @@ from fastapi.responses import FileResponse
 
 from worker.queue import Status
 
+from ..auth import PrincipalDep, owned_job
 from ..deps import PreviewsDep, QueueDep, SettingsDep
-from ..errors import ApiError, job_or_404
+from ..errors import ApiError
 from ..imaging import FORMATS, image_path, preview_scale
 from ..views import ErrorBody
 
@@ -33,9 +34,10 @@ def get_image(
     job_id: str,
     queue: QueueDep,
     settings: SettingsDep,
+    principal: PrincipalDep,
     fmt: Annotated[str, Query(alias="format", description="png or exr")] = "png",
 ) -> FileResponse:
-    rec = job_or_404(queue, job_id)
+    rec = owned_job(queue, job_id, principal)
     asked, fmt = fmt, fmt.lower()
     if fmt not in FORMATS:
         msg = f"unknown format {asked!r} (use png or exr)"
@@ -68,8 +70,9 @@ def get_preview(
     queue: QueueDep,
     settings: SettingsDep,
     previews: PreviewsDep,
+    principal: PrincipalDep,
 ) -> Response:
-    rec = job_or_404(queue, job_id)
+    rec = owned_job(queue, job_id, principal)
     headers = {"Cache-Control": "no-store"}
     final = image_path(settings.data_dir, job_id, "png")
     small = preview_scale(rec["width"], rec["height"]) == 1

@@ -13,8 +13,9 @@ from starlette.requests import ClientDisconnect
 
 from worker.queue import FINISHED, LIVE, Status
 
+from ..auth import PrincipalDep, owned_job
 from ..deps import PreviewsDep, QueueDep, SettingsDep
-from ..errors import ApiError, job_or_404
+from ..errors import ApiError
 from ..imaging import job_dir
 from ..settings import MAX_TILE, PRIORITY, Settings
 from ..submit import submit_job
@@ -144,6 +145,7 @@ async def create_job(
     response: Response,
     queue: QueueDep,
     settings: SettingsDep,
+    principal: PrincipalDep,
     tile_size: Annotated[int | None, Query(ge=1, le=MAX_TILE, description="tile edge")] = None,
     priority: Annotated[
         int | None, Query(ge=PRIORITY[0], le=PRIORITY[1], description="higher first")
@@ -175,7 +177,7 @@ async def create_job(
     query = {"tile_size": tile_size, "priority": priority, "name": name}
     options = parse_options(query | {k: v for k, v in fields.items() if v.strip()},
                             settings.default_tile)  # fmt: skip
-    job = await run_in_threadpool(submit_job, queue, upload, options, settings)
+    job = await run_in_threadpool(submit_job, queue, upload, options, settings, principal.name)
     rec = await run_in_threadpool(queue.job, job)
     response.headers["Location"] = f"/api/v1/jobs/{job}"
     return job_view(rec)
@@ -184,11 +186,14 @@ async def create_job(
 @router.get("/jobs", response_model=list[Job], summary="The jobs, newest first")
 def list_jobs(
     queue: QueueDep,
+    principal: PrincipalDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> list[dict]:
+    """A user's own jobs; every job for an admin."""
+    owner = None if principal.admin else principal.name
     out = []
-    for job in queue.job_ids(offset=offset, limit=limit):
+    for job in queue.job_ids(offset=offset, limit=limit, owner=owner):
         rec = queue.job(job)
         if rec is not None:  # deleted between the two reads
             out.append(job_view(rec))
@@ -196,8 +201,8 @@ def list_jobs(
 
 
 @router.get("/jobs/{job_id}", response_model=Job, responses={404: ERRORS[404]})
-def get_job(job_id: str, queue: QueueDep) -> dict:
-    return job_view(job_or_404(queue, job_id))
+def get_job(job_id: str, queue: QueueDep, principal: PrincipalDep) -> dict:
+    return job_view(owned_job(queue, job_id, principal))
 
 
 @router.get(
@@ -206,11 +211,11 @@ def get_job(job_id: str, queue: QueueDep) -> dict:
     responses={404: ERRORS[404]},
     summary="Which tiles are done: the grid's state at once, however many tiles the job has",
 )
-def get_job_tiles(job_id: str, queue: QueueDep) -> JobTiles:
+def get_job_tiles(job_id: str, queue: QueueDep, principal: PrincipalDep) -> JobTiles:
     """The events stream keeps the last ~10,000 events, so a viewer of a bigger job cannot
     rebuild its grid from the replay: it reads this, then follows the events from replay_from
     (read first, so no tile committed in between is missed; a tile seen twice is harmless)."""
-    rec = job_or_404(queue, job_id)
+    rec = owned_job(queue, job_id, principal)
     last = queue.last_event_id(job_id)
     ms = int(last.split("-")[0])
     done = sorted(queue.committed_tiles(job_id))
@@ -224,14 +229,14 @@ def get_job_tiles(job_id: str, queue: QueueDep) -> JobTiles:
     responses={404: ERRORS[404], 409: ERRORS[409]},
     summary="Stop a job: queued tiles are dropped, running ones discarded",
 )
-def cancel_job(job_id: str, queue: QueueDep) -> dict:
-    rec = job_or_404(queue, job_id)
+def cancel_job(job_id: str, queue: QueueDep, principal: PrincipalDep) -> dict:
+    rec = owned_job(queue, job_id, principal)
     if rec["status"] in FINISHED:
         raise _finished(job_id, rec["status"])
     status = queue.cancel(job_id)
     if status != Status.CANCELLED:  # it finished meanwhile
         raise _finished(job_id, status)
-    return job_view(job_or_404(queue, job_id))
+    return job_view(owned_job(queue, job_id, principal))
 
 
 def _finished(job_id: str, status: str) -> ApiError:
@@ -251,10 +256,11 @@ def delete_job(
     queue: QueueDep,
     settings: SettingsDep,
     previews: PreviewsDep,
+    principal: PrincipalDep,
 ) -> Response:
-    rec = job_or_404(queue, job_id)
+    rec = owned_job(queue, job_id, principal)
     if rec["status"] in LIVE or not queue.delete(job_id):
-        rec = job_or_404(queue, job_id)
+        rec = owned_job(queue, job_id, principal)
         msg = f"job {job_id} is {rec['status']}: cancel it first"
         raise ApiError(409, msg, [{"loc": "status", "msg": msg}], status=rec["status"])
     shutil.rmtree(job_dir(settings.data_dir, job_id), ignore_errors=True)

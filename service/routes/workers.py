@@ -6,15 +6,19 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
+from ..auth import AdminDep
 from ..deps import QueueDep
 from ..views import Worker, worker_view
 
 router = APIRouter(tags=["workers"])
 
 
-@router.get("/workers", response_model=list[Worker], summary="Workers seen in the last hour")
+@router.get(
+    "/workers", response_model=list[Worker], summary="Workers seen in the last hour (admin only)"
+)
 def list_workers(
     queue: QueueDep,
+    _admin: AdminDep,
     alive: Annotated[bool | None, Query(description="only live (true) or dead (false)")] = None,
 ) -> list[dict]:
     """Live workers first. `alive` is false once a worker missed three heartbeats or exited."""

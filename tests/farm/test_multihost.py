@@ -68,6 +68,7 @@ HOSTS = {"redis": 1, "api": 2, "w1": 11, "w2": 12, "ctl": 100}
 REDIS_PORT = 6390
 API_PORT = 8000
 LEASE_MS = 1500
+ADMIN_TOKEN = "rf_multihost-admin-token-0123456789abcdefghij"  # the API host's secret
 HEARTBEAT_S = 0.3
 # 160x120 in 20 px tiles: 48 tiles of 10-200 ms each, ~4 s of one core in all (spp 256 with the
 # native hits stage, 48 with the numpy walk), so the cut is likely to catch a worker mid-tile and
@@ -296,9 +297,12 @@ def test_multihost_link_cut_mid_tile(net, tmp_path):
     net.spawn("api", "api", [
         sys.executable, "-m", "service.cli", "serve", "--host", addr("api"),
         "--port", str(API_PORT),
-    ], {"REDIS_URL": url, "RAYFARM_DATA": str(tmp_path / "images")})  # fmt: skip
+    ], {"REDIS_URL": url, "RAYFARM_DATA": str(tmp_path / "images"),
+        "RAYFARM_ADMIN_TOKEN": ADMIN_TOKEN})  # fmt: skip
     base = f"http://{addr('api')}:{API_PORT}/api/v1"
-    http = net.ctl(httpx.Client, base_url=base, timeout=30)
+    http = net.ctl(
+        httpx.Client, base_url=base, timeout=30, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}
+    )
 
     def api_up():
         net.check_running()

@@ -19,7 +19,9 @@ from scenes import feature_scene
 from worker.redis_server import free_port
 
 RAYFARM = [sys.executable, "-m", "service.cli"]
-ENV = {k: v for k, v in os.environ.items() if k != "REDIS_URL"}  # up must start its own Redis
+# up must start its own Redis; no token but the one up makes
+UNSET = ("REDIS_URL", "RAYFARM_TOKEN", "RAYFARM_TOKEN_FILE", "RAYFARM_ADMIN_TOKEN")
+ENV = {k: v for k, v in os.environ.items() if k not in UNSET}
 SCENE = json.dumps(feature_scene(32, 24))
 
 
@@ -57,6 +59,8 @@ class Up:
                 env=ENV, stdout=log, stderr=subprocess.STDOUT,
             )  # fmt: skip
         wait(self.healthy, 60, "rayfarm up", self.log)
+        token = (tmp_path / "farm" / "admin.token").read_text().strip()
+        self.auth = {"Authorization": f"Bearer {token}"}
 
     def log(self) -> str:
         return self.log_path.read_text(errors="replace")
@@ -85,14 +89,16 @@ class Up:
     def render(self) -> str:
         """Submit the scene and wait until its job is done; returns the job id."""
         files = {"scene": ("scene.json", SCENE, "application/json")}
-        r = httpx.post(f"{self.base}/jobs", files=files, data={"tile_size": "8"}, timeout=30)
+        r = httpx.post(
+            f"{self.base}/jobs", files=files, data={"tile_size": "8"}, timeout=30, headers=self.auth
+        )
         assert r.status_code == 201, r.text
         job = r.json()["id"]
         wait(lambda: self.job(job)["status"] == "done", 60, f"job {job} done", self.log)
         return job
 
     def job(self, job: str) -> dict:
-        return httpx.get(f"{self.base}/jobs/{job}", timeout=10).json()
+        return httpx.get(f"{self.base}/jobs/{job}", timeout=10, headers=self.auth).json()
 
     def stop(self) -> None:
         if self.proc.poll() is None:

@@ -81,7 +81,7 @@ def farm(redis_server, tmp_path_factory):
 def api(farm, redis_client):
     """An httpx client of the running API, on a flushed Redis."""
     server, _ = farm
-    with httpx.Client(base_url=server.url, timeout=30) as client:
+    with server.client() as client:
         yield client
 
 
@@ -118,16 +118,16 @@ def wait_status(api: httpx.Client, job: str, statuses=("done",), timeout: float 
 
 
 def read_sse(
-    base_url: str,
+    server: ApiServer,
     path: str,
     last_id: str | None = None,
     max_events: int | None = None,
     timeout: float = DEADLINE_S,
 ) -> list[tuple[str | None, str | None, dict]]:
     """Every (id, event, data) of an SSE stream until the server ends it (or max_events)."""
-    headers = {"Last-Event-ID": last_id} if last_id else {}
+    headers = server.headers | ({"Last-Event-ID": last_id} if last_id else {})
     events, current = [], {}
-    with httpx.stream("GET", base_url + path, headers=headers, timeout=timeout) as r:
+    with httpx.stream("GET", server.url + path, headers=headers, timeout=timeout) as r:
         assert r.status_code == 200
         assert r.headers["content-type"].startswith("text/event-stream")
         for line in r.iter_lines():
@@ -188,7 +188,7 @@ def test_job_end_to_end(api, farm, queue, start_worker):
 
     live: list = []  # an SSE client connected before any tile is rendered
     path = f"/api/v1/jobs/{jid}/events"
-    reader = threading.Thread(target=lambda: live.extend(read_sse(server.url, path)))
+    reader = threading.Thread(target=lambda: live.extend(read_sse(server, path)))
     reader.start()
 
     # nothing rendered yet: the preview is the checkerboard
@@ -234,7 +234,7 @@ def test_job_end_to_end(api, farm, queue, start_worker):
     # the live SSE stream saw every tile and ended after `done`
     reader.join(DEADLINE_S)
     assert not reader.is_alive()
-    events = read_sse(server.url, f"/api/v1/jobs/{jid}/events")
+    events = read_sse(server, f"/api/v1/jobs/{jid}/events")
     assert live == events
     tiles = [data for _, kind, data in events if kind == "tile"]
     assert sorted(t["tile"] for t in tiles) == list(range(9))
@@ -244,9 +244,9 @@ def test_job_end_to_end(api, farm, queue, start_worker):
     assert statuses == ["queued", "rendering", "done"]
     assert events[-1][1:] == ("status", {"status": "done", "error": None})
     # resuming after the fifth event gives exactly the events after it
-    resumed = read_sse(server.url, f"/api/v1/jobs/{jid}/events", last_id=events[4][0])
+    resumed = read_sse(server, f"/api/v1/jobs/{jid}/events", last_id=events[4][0])
     assert resumed == events[5:]
-    assert read_sse(server.url, f"/api/v1/jobs/{jid}/events", last_id=events[-1][0]) == []
+    assert read_sse(server, f"/api/v1/jobs/{jid}/events", last_id=events[-1][0]) == []
 
     # a newer job is listed first
     other = submit(api, feature_scene(16, 16), tile_size=8)
@@ -302,17 +302,19 @@ def test_events_resume_with_last_event_id_after_the_api_restarts(
     settings = Settings(redis_url=redis_server.url, data_dir=tmp_path, default_tile=TILE,
                         assemble_interval_s=0.05, keepalive_s=1.0)  # fmt: skip
     first = ApiServer(settings).start()
-    job = httpx.post(f"{first.url}/api/v1/jobs", json=feature_scene(48, 36)).json()
+    job = httpx.post(
+        f"{first.url}/api/v1/jobs", json=feature_scene(48, 36), headers=first.headers
+    ).json()
     path = f"/api/v1/jobs/{job['id']}/events"
     start_worker(max_tiles=3).join(DEADLINE_S)
-    seen = read_sse(first.url, path, max_events=5)  # queued, rendering, 3 tiles
+    seen = read_sse(first, path, max_events=5)  # queued, rendering, 3 tiles
     assert [kind for _, kind, _ in seen] == ["status", "status", "tile", "tile", "tile"]
     first.stop()
 
     second = ApiServer(settings).start()
     try:
         start_worker(name="after-restart")
-        rest = read_sse(second.url, path, last_id=seen[-1][0])
+        rest = read_sse(second, path, last_id=seen[-1][0])
     finally:
         second.stop()
     tiles = [d["tile"] for _, kind, d in seen + rest if kind == "tile"]
@@ -354,7 +356,7 @@ def test_cancel_and_delete(api, farm, queue):
     r = api.get(f"/api/v1/jobs/{jid}/image", params={"format": "exr"})
     assert r.status_code == 409 and r.json()["status"] == "cancelled"
     assert api.post(f"/api/v1/jobs/{jid}/cancel").status_code == 409
-    events = read_sse(server.url, f"/api/v1/jobs/{jid}/events")
+    events = read_sse(server, f"/api/v1/jobs/{jid}/events")
     assert [d["status"] for _, _, d in events] == ["queued", "cancelled"]
     assert api.get(f"/api/v1/jobs/{jid}/preview.png").status_code == 200
 
@@ -549,7 +551,9 @@ def test_farm_events_stream_job_status_changes(api, farm):
     got: list = []
 
     def read():
-        with httpx.stream("GET", server.url + "/api/v1/events", timeout=DEADLINE_S) as r:
+        with httpx.stream(
+            "GET", server.url + "/api/v1/events", headers=server.headers, timeout=DEADLINE_S
+        ) as r:
             lines = r.iter_lines()
             for line in lines:
                 if line.startswith("data:"):
@@ -593,7 +597,8 @@ def test_healthz_is_503_without_redis(tmp_path):
     try:
         r = httpx.get(f"{server.url}/healthz", timeout=10)
         assert r.status_code == 503 and r.json()["redis"] == "unreachable"
-        assert httpx.get(f"{server.url}/metrics", timeout=10).status_code == 503
+        bearer = {"Authorization": f"Bearer {server.token}"}  # (Redis holds no tokens: down)
+        assert httpx.get(f"{server.url}/metrics", headers=bearer, timeout=10).status_code == 503
     finally:
         server.stop()
 
@@ -643,12 +648,12 @@ def test_tiles_snapshot_then_events_from_replay_from(api, farm, queue):
     assert snap["done"] == first_two and snap["replay_from"] == "0-0"
     tile = queue.take_new("w1", [job["id"]])
     assert queue.commit(tile, "w1", bytes(12 * 16 * 16), 1, 0.01) == "committed"
-    events = read_sse(server.url, f"/api/v1/jobs/{job['id']}/events", max_events=1)
+    events = read_sse(server, f"/api/v1/jobs/{job['id']}/events", max_events=1)
     assert [(e, d["tile"]) for _, e, d in events] == [("tile", tile.tile)]
     since = events[0][0]
     last = queue.take_new("w1", [job["id"]])
     assert queue.commit(last, "w1", bytes(12 * 16 * 16), 1, 0.01) == "committed"
-    later = read_sse(server.url, f"/api/v1/jobs/{job['id']}/events?last_event_id={since}")
+    later = read_sse(server, f"/api/v1/jobs/{job['id']}/events?last_event_id={since}")
     assert [d["tile"] for _, e, d in later if e == "tile"] == [last.tile]
     snap = api.get(f"/api/v1/jobs/{job['id']}/tiles").json()
     assert snap["done"] == [0, 1, 2, 3]

@@ -78,7 +78,7 @@ def browser():
 
 @pytest.fixture
 def api(api_server, redis_client):
-    with httpx.Client(base_url=api_server.url, timeout=30) as client:
+    with api_server.client() as client:
         yield client
 
 
@@ -102,9 +102,18 @@ def workers(redis_server, redis_client, tmp_path):
 
 
 # -- helpers -------------------------------------------------------------------------------------
-def open_dashboard(page, api_server, fragment: str = "") -> None:
+def open_dashboard(page, api_server, fragment: str = "", token: str | None = None) -> None:
+    """Open the dashboard and sign in with the token (default: the admin's) in its form."""
     page.goto(f"{api_server.url}/{fragment}")
+    sign_in(page, token or api_server.admin_token())
     expect(page.locator("#conn")).to_have_text("live")
+
+
+def sign_in(page, token: str) -> None:
+    expect(page.locator("#signin")).to_be_visible()
+    page.fill("#signin-token", token)
+    page.click("#signin-btn")
+    expect(page.locator("#signin")).to_be_hidden()
 
 
 def start_workers(workers: Workers, queue: Queue, n: int = 1) -> list:

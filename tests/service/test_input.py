@@ -26,7 +26,7 @@ from worker.queue import k_pixels
 from worker.redis_server import free_port
 
 LIMITS = dict(max_pixels=64 * 48, max_tiles=12, max_spp=16, max_depth=8, max_samples=64 * 48 * 8,
-              max_live_jobs=3)  # fmt: skip
+              max_live_jobs=3, max_farm_jobs=5)  # fmt: skip
 BODY_TIMEOUT_S = 0.5
 
 
@@ -41,13 +41,14 @@ def server(redis_server, tmp_path_factory):
 
 @pytest.fixture
 def api(server, redis_client):
-    with httpx.Client(base_url=server.url + "/api/v1", timeout=30) as client:
+    with server.client("/api/v1") as client:
         yield client
 
 
 def snapshot(r) -> dict:
-    """Every key of the Redis with its serialized value: equal snapshots = nothing changed."""
-    return {k: r.dump(k) for k in sorted(r.keys("*"))}
+    """Every farm key (rf:*) with its serialized value: equal snapshots = nothing changed (the
+    tokens' rfauth:* keys are left out: a request writes its token's last_used)."""
+    return {k: r.dump(k) for k in sorted(r.keys("rf:*"))}
 
 
 def doc(width=16, height=16, **image) -> dict:
@@ -250,7 +251,7 @@ def test_documents_that_cost_more_than_their_size_are_422(api, redis_client, bod
     r = api.post("/jobs", content=body, headers={"Content-Type": ctype})
     assert r.status_code == 422, r.text[:300]
     assert r.json()["errors"][0]["loc"] == loc and words in r.json()["errors"][0]["msg"]
-    assert redis_client.dbsize() == 0
+    assert redis_client.keys("rf:*") == []  # nothing stored (but the token of the request)
 
 
 # -- finding 9: slow clients -------------------------------------------------------------------
@@ -263,9 +264,10 @@ def _read_all(sock: socket.socket) -> bytes:
 
 def test_a_half_sent_body_is_a_408(server):
     """A POST that declares 1,000 bytes and sends 10 was held for ever."""
+    auth = f"Authorization: Bearer {server.admin_token()}\r\n".encode()
     with socket.create_connection(("127.0.0.1", server.port), timeout=30) as sock:
         sock.sendall(b"POST /api/v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json"
-                     b"\r\nContent-Length: 1000\r\n\r\n" + b'{"format":')  # fmt: skip
+                     b"\r\n" + auth + b"Content-Length: 1000\r\n\r\n" + b'{"format":')  # fmt: skip
         answer = _read_all(sock)
     head, _, body = answer.partition(b"\r\n\r\n")
     assert head.startswith(b"HTTP/1.1 408"), answer[:300]

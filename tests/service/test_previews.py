@@ -100,7 +100,9 @@ def test_preview_of_an_8192_job_is_1024_wide_exact_and_bounded_in_memory(
     settings = Settings(redis_url=plain_redis.url, data_dir=tmp_path, assembler=False)
     server = ApiServer(settings).start()
     try:
-        r = httpx.get(f"{server.url}/api/v1/jobs/{job}/preview.png", timeout=120)
+        r = httpx.get(
+            f"{server.url}/api/v1/jobs/{job}/preview.png", headers=server.headers, timeout=120
+        )
         assert r.status_code == 200 and r.headers["content-type"] == "image/png"
         assert np.array_equal(png_pixels(r.content), got)
     finally:

@@ -1,8 +1,8 @@
 """Schemathesis against the API's own /openapi.json (issue 12, finding 9): requests generated from
 the schema (valid and invalid: wrong types, out-of-range integers, odd strings, bodies of every
-documented kind) against the real server on the private Redis. No answer may be a 5xx, and every
-answer must be what the schema documents (status code, content type, body schema: so the 422s
-must be the ErrorBody the handlers send).
+documented kind, with and without a token) against the real server on the private Redis. No
+answer may be a 5xx, and every answer must be what the schema documents (status code, content
+type, body schema: so the 422s must be the ErrorBody the handlers send).
 
 SCHEMATHESIS_EXAMPLES requests (default 400, a few seconds); `make fuzz` runs
 more. GET /api/v1/events is left out: it is a farm-wide stream that never ends by design (its
@@ -45,21 +45,28 @@ def api_schema(redis_server, tmp_path_factory):
     queue.r.flushall()
     submit(queue, feature_scene(8, 8), 4)  # one job, so that GET /jobs lists something
     queue.r.close()
-    yield schemathesis.openapi.from_url(server.url + "/openapi.json").exclude(path="/api/v1/events")
+    schema = schemathesis.openapi.from_url(server.url + "/openapi.json")
+    yield schema.exclude(path="/api/v1/events"), server
     server.stop()
 
 
 def test_no_server_errors_and_answers_as_documented(api_schema):
     """Valid and invalid requests, over every operation (schemathesis' pytest plugin is not
     used: its fixture loading fails under pytest 9)."""
-    cases = st.one_of(api_schema.as_strategy(GenerationMode.POSITIVE),
-                      api_schema.as_strategy(GenerationMode.NEGATIVE))  # fmt: skip
+    schema, server = api_schema
+    cases = st.one_of(schema.as_strategy(GenerationMode.POSITIVE),
+                      schema.as_strategy(GenerationMode.NEGATIVE))  # fmt: skip
     seen: list[int] = []
 
     @given(case=cases)
     @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck),
               database=None)  # fmt: skip
     def run(case):
+        # A well-formed bearer header (schemathesis makes up its token) carries the admin's
+        # token, so that every operation is reached; a missing or malformed one is sent as
+        # generated, and must be the documented 401.
+        if (case.headers or {}).get("Authorization", "").startswith("Bearer "):
+            case.headers["Authorization"] = server.headers["Authorization"]
         response = case.call(timeout=30)
         seen.append(response.status_code)
         case.validate_response(response, checks=CHECKS)

@@ -68,13 +68,15 @@ def test_200_event_streams_share_a_bounded_number_of_redis_connections(
                     WorkerConfig(lease_ms=2000, heartbeat_s=0.5, name="streams"))  # fmt: skip
     thread = threading.Thread(target=worker.run, daemon=True)
     try:
-        job = httpx.post(f"{server.url}/api/v1/jobs", json=feature_scene(48, 36)).json()
+        job = httpx.post(
+            f"{server.url}/api/v1/jobs", json=feature_scene(48, 36), headers=server.headers
+        ).json()
         path = f"/api/v1/jobs/{job['id']}/events"
 
         async def scenario():
             limits = httpx.Limits(max_connections=None, max_keepalive_connections=None)
-            async with httpx.AsyncClient(base_url=server.url, timeout=DEADLINE_S,
-                                         limits=limits) as client:  # fmt: skip
+            async with httpx.AsyncClient(base_url=server.url, timeout=DEADLINE_S, limits=limits,
+                                         headers=server.headers) as client:  # fmt: skip
                 connected: list = []
                 streams = [asyncio.create_task(read_stream(client, path, connected))
                            for _ in range(STREAMS)]  # fmt: skip

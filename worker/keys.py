@@ -1,0 +1,132 @@
+"""The names of the farm's Redis keys (worker/queue.py is the protocol that uses them).
+
+Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
+
+    rf:jobs                ZSET    job id → created_at (epoch ms); listings are newest first
+    rf:active              ZSET    job id → priority; jobs whose tiles workers take (higher first,
+                                   then older first)
+    rf:job:{id}            HASH    the job record, fields JOB_FIELDS (strings in Redis)
+    rf:job:{id}:tiles      STREAM  the job's outstanding tiles, consumer group GROUP;
+                                   entry = TILE_FIELDS (plain strings). Entries are deleted when
+                                   committed, never trimmed (trimming would drop pending ones).
+    rf:job:{id}:done       SET     committed tile indices: first writer wins
+    rf:job:{id}:pixels     HASH    tile index → raw little-endian float32 RGB, row-major (h, w, 3)
+                                   (worker/pixels.py); tiles as tracer.tiles.tile_grid
+    rf:job:{id}:events     STREAM  the job's events for SSE (tile|status), capped ~EVENTS_MAXLEN
+    rf:job:{id}:scan       HASH    the reconciler's pass over a job with tiles missing: rev,
+                                   phase (stream|tiles), cursor (reconcile.lua)
+    rf:job:{id}:seen       SET     tile indices that pass found in the stream
+    rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
+                                   written once per content hash (SET NX), shared by jobs; it
+                                   expires SCENE_GRACE_MS after its last job is deleted
+    rf:scene:{hash}:jobs   SET     the jobs that use the scene
+    rf:owner:{name}:jobs   ZSET    the jobs of one token name (the job's `owner`) → created_at
+                                   (epoch ms), for a user's listing
+    rf:owner:{name}:live   SET     that owner's jobs that were live when last looked at (pruned
+                                   by Queue.live_jobs_of: it counts only queued and rendering)
+    rf:finished            ZSET    finished job id → finished_at (epoch ms), for the sweep
+    rf:assemble            SET     jobs whose tiles are all committed, for the assembler
+    rf:assemble:wake       LIST    job ids pushed (WAKE_MAXLEN kept) when a job joins rf:assemble:
+                                   the assembler blocks on it (BLPOP) instead of polling
+    rf:dead                STREAM  dead letters: job, tile, deliveries, consumer, error
+    rf:events              STREAM  farm-wide events (job status changes), capped ~EVENTS_MAXLEN
+    rf:workers             ZSET    worker id → last heartbeat (epoch ms)
+    rf:worker:{id}         HASH    host, pid, started_at, current, tiles_done, rays, busy_s
+    rf:worker:{id}:alive   STRING  "1" with a TTL of ALIVE_BEATS heartbeats: gone = dead
+    rf:stats               HASH    farm counters: tiles_done, dead_letters, tile_s:<bucket>
+
+The API's tokens and sessions are under `rfauth:` (service/tokens.py), outside the pattern
+`rf:*` that the workers' Redis ACL user may touch.
+
+Job ids are checked (`valid_job_id`) before any client's string becomes part of a key; owner
+names are token names (service/tokens.py NAME: letters, digits, ".", "_", "-").
+"""
+
+from __future__ import annotations
+
+import re
+import secrets
+
+
+# -- key names -----------------------------------------------------------------------------------
+def k_job(job: str) -> str:
+    return f"rf:job:{job}"
+
+
+def k_tiles(job: str) -> str:
+    return f"rf:job:{job}:tiles"
+
+
+def k_done(job: str) -> str:
+    return f"rf:job:{job}:done"
+
+
+def k_pixels(job: str) -> str:
+    return f"rf:job:{job}:pixels"
+
+
+def k_events(job: str) -> str:
+    return f"rf:job:{job}:events"
+
+
+def k_scan(job: str) -> str:
+    return f"rf:job:{job}:scan"
+
+
+def k_seen(job: str) -> str:
+    return f"rf:job:{job}:seen"
+
+
+def k_scene(scene: str) -> str:
+    return f"rf:scene:{scene}"
+
+
+def k_scene_jobs(scene: str) -> str:
+    return f"rf:scene:{scene}:jobs"
+
+
+def k_owner_jobs(owner: str) -> str:
+    return f"rf:owner:{owner}:jobs"
+
+
+def k_owner_live(owner: str) -> str:
+    return f"rf:owner:{owner}:live"
+
+
+def k_worker(worker: str) -> str:
+    return f"rf:worker:{worker}"
+
+
+def k_alive(worker: str) -> str:
+    return f"rf:worker:{worker}:alive"
+
+
+K_JOBS, K_ACTIVE, K_ASSEMBLE, K_DEAD = "rf:jobs", "rf:active", "rf:assemble", "rf:dead"
+K_WAKE, K_FINISHED = "rf:assemble:wake", "rf:finished"
+K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
+
+
+JOB_ID = re.compile(r"[0-9a-f]{12}")  # new_job_id's format: 6 random bytes as lowercase hex
+
+
+def new_job_id() -> str:
+    return secrets.token_hex(6)
+
+
+def valid_job_id(value: str) -> bool:
+    """Whether a client's string is a well-formed job id (only such strings go into key names)."""
+    return isinstance(value, str) and JOB_ID.fullmatch(value) is not None
+
+
+# -- who may touch them ----------------------------------------------------------------------------
+# The workers' own Redis ACL user (docker-compose.yml and deploy/k8s/redis.yaml create it with
+# these rules; `rayfarm up` too): the farm's keys only (rf:*, so never the API's rfauth:*
+# tokens), the commands of the tile protocol (reads, writes, streams, the Lua scripts), and
+# nothing that could take the farm down or read it whole (-@dangerous: FLUSHALL, KEYS, CONFIG,
+# ACL, DEBUG, SHUTDOWN, MONITOR, REPLICAOF...; no pub/sub channels). SCRIPT FLUSH stays
+# allowed (Redis 6.2 cannot take one subcommand away): it costs the next calls a script reload.
+WORKER_USER = "rayfarm-worker"
+WORKER_ACL = (
+    "resetkeys ~rf:* resetchannels -@all +@connection +@read +@write +@keyspace +@stream +@hash "
+    "+@set +@sortedset +@string +@list +@scripting -@dangerous -@admin"
+)
