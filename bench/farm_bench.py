@@ -50,22 +50,26 @@ def local_render(scene: Path, out: Path, workers: int, tile: int) -> float:
 
 
 def farm_render(scene: Path, out: Path, workers: int, tile: int, data: Path) -> dict:
-    with local_farm(data, workers) as (srv, base):
+    with local_farm(data, workers) as (srv, base, auth):
         t0 = time.perf_counter()
         t_submit = time.time()
         r = httpx.post(f"{base}/jobs", params={"tile_size": tile},
                        content=scene.read_bytes(),
-                       headers={"content-type": "application/json"}, timeout=60)  # fmt: skip
+                       headers={"content-type": "application/json"} | auth,
+                       timeout=60)  # fmt: skip
         r.raise_for_status()
         job = r.json()["id"]
-        while (rec := httpx.get(f"{base}/jobs/{job}", timeout=10).json())["status"] not in (
+        status = lambda: httpx.get(f"{base}/jobs/{job}", headers=auth, timeout=10).json()  # noqa: E731
+        while (rec := status())["status"] not in (
             "done",
             "failed",
             "cancelled",
         ):
             time.sleep(0.25)  # gentle: the API shares the cores with the workers
         wall = time.perf_counter() - t0  # as this script's 4 Hz polling saw it
-        img = httpx.get(f"{base}/jobs/{job}/image", params={"format": "exr"}, timeout=60)
+        img = httpx.get(
+            f"{base}/jobs/{job}/image", params={"format": "exr"}, headers=auth, timeout=60
+        )
         out.write_bytes(img.content)
         ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
         tiles_t = [int(i.split("-")[0]) / 1000 for i, f in ev if f.get("type") == "tile"]

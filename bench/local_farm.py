@@ -24,9 +24,13 @@ RAYFARM = [sys.executable, "-m", "service.cli"]
 
 
 @contextlib.contextmanager
-def local_farm(data: Path, workers: int) -> Iterator[tuple[RedisServer, str]]:
-    """(the Redis server, the API's base URL .../api/v1), with `workers` workers polling."""
+def local_farm(data: Path, workers: int) -> Iterator[tuple[RedisServer, str, dict[str, str]]]:
+    """(the Redis server, the API's base URL .../api/v1, the admin token's Authorization
+    header), with `workers` workers polling."""
     import uvicorn
+    from pydantic import SecretStr
+
+    from service.tokens import new_token
 
     with RedisServer(data / "redis") as srv:
         env = {**os.environ, "REDIS_URL": srv.url, "RAYFARM_DATA": str(data / "images")}
@@ -35,7 +39,10 @@ def local_farm(data: Path, workers: int) -> Iterator[tuple[RedisServer, str]]:
         from service.settings import Settings
 
         port = free_port()
-        server = uvicorn.Server(uvicorn.Config(create_app(Settings.from_env()), host="127.0.0.1",
+        token = new_token()
+        settings = Settings.from_env().model_copy(update={"admin_token": SecretStr(token)})
+        auth = {"Authorization": f"Bearer {token}"}
+        server = uvicorn.Server(uvicorn.Config(create_app(settings), host="127.0.0.1",
                                                port=port, log_level="warning",
                                                timeout_graceful_shutdown=2))  # fmt: skip
         api = threading.Thread(target=server.run, daemon=True)
@@ -44,8 +51,8 @@ def local_farm(data: Path, workers: int) -> Iterator[tuple[RedisServer, str]]:
         deadline = time.monotonic() + 60
         while True:
             try:
-                if httpx.get(f"{base}/healthz", timeout=1).status_code == 200:
-                    break
+                if httpx.get(f"{base}/session", headers=auth, timeout=1).status_code == 200:
+                    break  # up, and its admin token registered
             except httpx.HTTPError:
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"the API did not start on {base}") from None
@@ -54,7 +61,7 @@ def local_farm(data: Path, workers: int) -> Iterator[tuple[RedisServer, str]]:
                  for _ in range(workers)]  # fmt: skip
         try:
             time.sleep(1.0)  # workers up and polling
-            yield srv, base
+            yield srv, base, auth
         finally:
             for p in procs:
                 p.terminate()

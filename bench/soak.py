@@ -81,9 +81,9 @@ def snapshot(r) -> tuple[set[str], int]:
     return keys, int(r.info("memory")["used_memory"])
 
 
-def run_job(base: str, k: int) -> str:
+def run_job(base: str, auth: dict[str, str], k: int) -> str:
     data, ctype = body(k)
-    with httpx.Client(base_url=base, timeout=60) as c:
+    with httpx.Client(base_url=base, headers=auth, timeout=60) as c:
         r = c.post("/jobs", content=data, headers={"content-type": ctype})
         r.raise_for_status()
         job = r.json()["id"]
@@ -102,15 +102,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clients", type=int, default=8)
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args(argv)
-    with tempfile.TemporaryDirectory() as tmp, local_farm(Path(tmp), args.workers) as (srv, base):
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        local_farm(Path(tmp), args.workers) as (srv, base, auth),
+    ):
         r = srv.client()
         keys0, mem0 = snapshot(r)
         t0 = time.perf_counter()
         with ThreadPoolExecutor(args.clients) as pool:
-            jobs = list(pool.map(lambda k: run_job(base, k), range(args.jobs)))
+            jobs = list(pool.map(lambda k: run_job(base, auth, k), range(args.jobs)))
         soak_s = time.perf_counter() - t0
         _, mem_peak = snapshot(r)
-        with httpx.Client(base_url=base, timeout=60) as c:
+        with httpx.Client(base_url=base, headers=auth, timeout=60) as c:
             for job in jobs:
                 res = c.delete(f"/jobs/{job}")
                 if res.status_code not in (200, 204):
