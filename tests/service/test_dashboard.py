@@ -8,6 +8,7 @@ saying why, without playwright-python or Debian's Chromium (`make test` installs
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 
@@ -416,3 +417,36 @@ def wait_job_offline(queue: Queue, job: str, pred, timeout: float = 30.0) -> int
         assert time.monotonic() < deadline, f"job {job} stalled: {rec}"
         time.sleep(0.05)
     return rec["tiles_done"]
+
+
+def test_sign_in_with_a_token_and_see_only_your_jobs(page, api_server, api):
+    """The dashboard asks for a token once: a wrong one is refused in the form; a user's token
+    signs in (an HttpOnly session cookie the page's scripts cannot read), shows the user's
+    jobs only and no workers; signing out asks for a token again."""
+    theirs = submit(api, feature_scene(16, 16), name="admins-job")
+    token = api_server.user_token("viewer")
+    with api_server.client(token=token) as viewer:
+        mine = submit(viewer, feature_scene(16, 16), name="viewers-job")
+    page.goto(api_server.url + "/")
+    expect(page.locator("#signin")).to_be_visible()
+    page.fill("#signin-token", "rf_" + "w" * 43)
+    page.click("#signin-btn")
+    expect(page.locator("#signin-error")).to_have_text(re.compile("not valid"))
+    sign_in(page, token)
+    expect(page.locator("#conn")).to_have_text("live")
+    expect(page.locator("#me")).to_have_text("viewer (user)")
+    expect(page.locator("#jobs")).to_contain_text("viewers-job")
+    assert "admins-job" not in page.locator("#jobs").inner_text()
+    expect(page.locator("#workers-card")).to_be_hidden()
+    cookies = page.context.cookies()
+    (session,) = [c for c in cookies if c["name"] == "rf_session"]
+    assert session["httpOnly"] and session["sameSite"] == "Strict"
+    assert page.evaluate("document.cookie") == ""  # not readable by the page's scripts
+    # a job of another user, opened by its address, is not there
+    page.goto(f"{api_server.url}/#job/{theirs['id']}")
+    expect(page.locator("#conn")).to_have_text("live")
+    expect(page.locator("#jv-message")).to_contain_text("does not exist")
+    page.goto(f"{api_server.url}/#job/{mine['id']}")
+    expect(page.locator("#jv-title")).to_have_text("viewers-job")
+    page.click("#signout")
+    expect(page.locator("#signin")).to_be_visible()
