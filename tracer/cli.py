@@ -60,6 +60,7 @@ def cmd_render(args) -> int:
     if out.suffix.lower() not in (".png", ".exr"):
         print(f"rayfarm: output must end in .png or .exr: {out}", file=sys.stderr)
         return 2
+    loading = time.perf_counter()
     try:
         scene = load_scene(args.scene)
         overrides = {k: getattr(args, k) for k in ("width", "height", "spp", "max_depth")}
@@ -72,6 +73,7 @@ def cmd_render(args) -> int:
     except OSError as err:
         print(f"rayfarm: cannot read {args.scene}: {err}", file=sys.stderr)
         return 2
+    load_seconds = time.perf_counter() - loading
     bar = None
     if not args.quiet:
         from tqdm import tqdm
@@ -118,6 +120,9 @@ def cmd_render(args) -> int:
         "rayfarm:scene_hash": hashing.get("hash") or scene_hash(scene),
         "rayfarm:spp": scene.image.spp,
         "rayfarm:max_depth": scene.image.max_depth,
+        "rayfarm:load_seconds": float(load_seconds),  # reading and validating the scene
+        "rayfarm:build_seconds": float(stats.get("build_seconds", 0.0)),  # World(scene)
+        "rayfarm:trace_seconds": float(stats.get("seconds", 0.0)),  # tiles, summed over workers
         "rayfarm:render_seconds": float(seconds),
         "rayfarm:worker_seconds": float(stats.get("seconds", 0.0)),
         "rayfarm:embree_seconds": float(stats.get("embree_s", 0.0)),
@@ -133,6 +138,12 @@ def cmd_render(args) -> int:
         print(
             f"{out}: {scene.image.width}x{scene.image.height}, spp {scene.image.spp}, "
             f"{rays:,} rays in {seconds:.2f} s ({rays / max(seconds, 1e-9) / 1e6:.2f} Mrays/s)",
+            file=sys.stderr,
+        )
+        print(
+            f"load {load_seconds:.2f} s, build {stats.get('build_seconds', 0.0):.2f} s, "
+            f"trace {stats.get('seconds', 0.0):.2f} s (tiles, summed over {args.workers} "
+            f"workers)",
             file=sys.stderr,
         )
     return 0

@@ -15,8 +15,9 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from .loaders.nff import looks_like_nff, parse_nff_located
-from .scene import OBJECT_TYPES, Scene, raw_polygon_issues
+from .loaders.nff import _without_gc, looks_like_nff, parse_nff_located
+from .object_table import ObjectColumns, columns_from_list, raw_polygon_issues
+from .scene import OBJECT_TYPES, Scene
 from .scene_errors import SceneError, convert_errors
 
 __all__ = ["MAX_DEPTH", "MAX_DOCUMENT_BYTES", "MAX_INT_DIGITS", "load_scene"]
@@ -98,12 +99,18 @@ def _json_int(text: str) -> int | _HugeInt:
     return _HugeInt(text) if len(text.lstrip("-")) > MAX_INT_DIGITS else int(text)
 
 
-def _check_shape(data: Any, name: str) -> None:
+def _check_shape(data: Any, name: str, objects: ObjectColumns | None = None) -> None:
     """Raise SceneError at the first value nested deeper than MAX_DEPTH or integer longer than
-    MAX_INT_DIGITS digits (walked without recursion)."""
+    MAX_INT_DIGITS digits (walked without recursion). With ``objects`` (the columns of
+    data["objects"]), only the objects the columns left as given are walked: the others are
+    flat numbers already."""
     stack: list[tuple[Any, tuple, int]] = [(data, (), 0)]
+    listed = data.get("objects") if objects is not None else None
     while stack:
         value, loc, depth = stack.pop()
+        if listed is not None and value is listed and loc == ("objects",):
+            stack.extend((v, ("objects", i), depth + 1) for i, v in objects.other)
+            continue
         if isinstance(value, _HugeInt):
             where = ".".join(map(str, loc)) or name
             raise SceneError.at(where, f"an integer of {len(value.lstrip('+-'))} digits: at "
@@ -228,7 +235,12 @@ def load_scene(
         if text_kind == "nff" or (text_kind is None and looks_like_nff(text)):
             doc, relocate = parse_nff_located(text, name)
             return doc
-        doc = _parse_text(text, text_kind, name)
+        doc = _without_gc(lambda: _parse_text(text, text_kind, name))
+        if isinstance(doc, Mapping) and isinstance(doc.get("objects"), list):
+            # the objects as columns once: the shape walk skips them, validation starts from them
+            columns = _without_gc(lambda: columns_from_list(doc["objects"]))
+            _check_shape(doc, name, columns)
+            return {**doc, "objects": columns}
         _check_shape(doc, name)
         return doc
 

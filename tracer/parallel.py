@@ -20,11 +20,14 @@ from .whitted import new_stats
 from .world import World
 
 _WORLD: World | None = None
+_BUILD_SECONDS = 0.0  # the last World(scene) built in this process
 
 
 def _init(scene: Scene) -> None:
-    global _WORLD
+    global _WORLD, _BUILD_SECONDS
+    start = time.perf_counter()
     _WORLD = World(scene)
+    _BUILD_SECONDS = time.perf_counter() - start
 
 
 def _work(rect: Rect):
@@ -65,7 +68,10 @@ def render_parallel(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[np.ndarray, dict]:
-    """The whole image (h, w, 3) float32 and the summed stats."""
+    """The whole image (h, w, 3) float32 and the summed stats (with ``build_seconds``: the
+    World's build in this process, 0 where each spawned worker builds its own)."""
+    global _BUILD_SECONDS
+    _BUILD_SECONDS = 0.0
     img = np.zeros((scene.image.height, scene.image.width, 3), dtype=np.float32)
     total: dict = {}
     n = len(tile_grid(scene.image.width, scene.image.height, tile_size))
@@ -75,4 +81,5 @@ def render_parallel(
             total[key] = total.get(key, 0) + val
         if progress:
             progress(k, n)
+    total["build_seconds"] = _BUILD_SECONDS
     return img, total

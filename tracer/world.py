@@ -18,6 +18,7 @@ from .geometry.polygon import Polygons, convex_mask, newell_normals
 from .hits import Primitives
 from .loaders.meshes import object_arrays
 from .native.hits import NativeHits
+from .object_table import CONE, POLYGON, SPHERE
 from .scene import Scene
 from .vec import normalize
 
@@ -105,22 +106,15 @@ class World:
         return x * self.scale + self.centre
 
     def _collect(self, scene, mat_index) -> None:
-        """Read every object into world-space arrays and lists; fix the normalisation from their
-        bounds. Spheres and cones become arrays in one pass (SPD's scenes hold 8,000 of them)."""
-        planes, polys, tris = [], [], []
-        sph: list[tuple] = []
-        cones: list[tuple] = []
+        """Read every object into world-space arrays; fix the normalisation from their bounds.
+        Spheres, cones and polygons come as the scene's arrays (tracer/object_table.py); the
+        other kinds (planes, triangles, meshes: few) one by one."""
+        table = scene.objects
+        planes, tris = [], []
         lo, hi = [], []
-        for index, obj in enumerate(scene.objects):
+        for index, obj in table.models.items():  # document order
             m = mat_index[obj.material]
-            kind = obj.type
-            if kind == "sphere":
-                sph.append((*obj.center, obj.radius, m))
-            elif kind == "cone":
-                cones.append((*obj.base, *obj.apex, obj.base_radius, obj.apex_radius, m))
-            elif kind == "polygon":
-                polys.append((np.array(obj.vertices, float), m))
-            elif kind == "plane":
+            if obj.type == "plane":
                 planes.append((np.array(obj.point, float), np.array(obj.normal, float), m))
             else:
                 v, f, vn = object_arrays(scene, index)
@@ -128,22 +122,25 @@ class World:
                 if len(v):
                     lo.append(v.min(0))
                     hi.append(v.max(0))
-        sph_a = np.array(sph, float).reshape(-1, 5)
-        spheres = (sph_a[:, :3], sph_a[:, 3], sph_a[:, 4].astype(np.int64))
-        cone_a = np.array(cones, float).reshape(-1, 9)
-        cones = (cone_a[:, 0:3], cone_a[:, 6], cone_a[:, 3:6], cone_a[:, 7],
-                 cone_a[:, 8].astype(np.int64))  # fmt: skip
-        if len(sph_a):
+        to_world = np.array([mat_index[n] for n in table.names] + [0], np.int64)
+
+        def mats(kind: int) -> np.ndarray:
+            return to_world[table.material[table.array_kind == kind]]
+
+        spheres = (table.sph_center, table.sph_radius, mats(SPHERE))
+        cones = (table.cone_base, table.cone_base_radius, table.cone_apex,
+                 table.cone_apex_radius, mats(CONE))  # fmt: skip
+        polys = (table.poly_start, table.poly_vertices, mats(POLYGON))
+        if len(spheres[1]):
             lo.append((spheres[0] - spheres[1][:, None]).min(0))
             hi.append((spheres[0] + spheres[1][:, None]).max(0))
-        if len(cone_a):
+        if len(cones[1]):
             rr = np.maximum(cones[1], cones[3])[:, None]
             lo.append((np.minimum(cones[0], cones[2]) - rr).min(0))
             hi.append((np.maximum(cones[0], cones[2]) + rr).max(0))
-        if polys:
-            allv = np.concatenate([v for v, _ in polys])
-            lo.append(allv.min(0))
-            hi.append(allv.max(0))
+        if len(polys[1]):
+            lo.append(polys[1].min(0))
+            hi.append(polys[1].max(0))
         if lo:
             blo, bhi = np.min(lo, axis=0), np.max(hi, axis=0)
             self.centre = (blo + bhi) / 2.0
@@ -173,26 +170,40 @@ class World:
         # polygons: convex ones become exact triangle fans, the rest keep the crossing test;
         # processed in batches of equal vertex count (gears has 9,345 polygons)
         concave, concave_mat = [], []
-        by_size: dict[int, list[int]] = {}
-        for i, (v, _) in enumerate(polys):
-            by_size.setdefault(len(v), []).append(i)
+        start, flat, pmat = polys
+        counts = np.diff(start)
+        sizes, first = np.unique(counts, return_index=True)
+        by_size = {int(m): np.flatnonzero(counts == m) for m in sizes[np.argsort(first)]}
+        moved: dict[int, np.ndarray] = {}  # polygon -> its vertices without repeats
+
+        def gather(ids: np.ndarray, m_count: int) -> np.ndarray:
+            batch = flat[start[ids][:, None] + np.arange(m_count)] if len(ids) else np.zeros(
+                (0, m_count, 3))  # fmt: skip
+            if moved:
+                for j, i in enumerate(ids.tolist()):
+                    if i in moved:
+                        batch[j] = moved[i]
+            return batch
+
         # a repeated vertex (zero-length edge) would hide the turn it sits on from the convexity
         # test; the polygon is the same without it (checked batch by batch; the rare polygon
         # with one is moved to the batch of its new size)
         for m_count in sorted(by_size, reverse=True):
             ids = by_size[m_count]
-            batch = np.stack([polys[i][0] for i in ids])
+            batch = gather(ids, m_count)
             distinct = (batch != np.roll(batch, 1, axis=1)).any(axis=2)
-            for j in np.flatnonzero(~distinct.all(axis=1)):
-                v, m = polys[ids[j]]
-                polys[ids[j]] = (v := v[distinct[j]], m)
-                by_size.setdefault(len(v), []).append(ids[j])
-            by_size[m_count] = [i for i in ids if len(polys[i][0]) == m_count]
+            out = np.flatnonzero(~distinct.all(axis=1))
+            for j in out.tolist():
+                v = batch[j][distinct[j]]
+                moved[int(ids[j])] = v
+                by_size[len(v)] = np.append(by_size.get(len(v), np.zeros(0, np.int64)), ids[j])
+            if len(out):
+                by_size[m_count] = np.delete(ids, out)
         for m_count, ids in by_size.items():
-            if m_count < 3 or not ids:
+            if m_count < 3 or not len(ids):
                 continue
-            batch = loc(np.stack([polys[i][0] for i in ids]))
-            mats = np.array([polys[i][1] for i in ids], np.int64)
+            batch = loc(gather(ids, m_count))
+            mats = pmat[ids]
             convex = convex_mask(batch, newell_normals(batch))
             fan = np.stack([np.zeros(m_count - 2, int), np.arange(1, m_count - 1),
                             np.arange(2, m_count)], 1)  # fmt: skip

@@ -254,7 +254,9 @@ def read_any(path: str | Path) -> tuple[Scene, dict | None]:
         scene = load_scene(doc, base_dir=path.absolute().parent)
     except SceneError as err:
         raise SceneError(relocate(err.errors)) from None
-    return scene, doc
+    objects = doc["objects"]  # the NFF reader's columns, as the document's list
+    objects = objects.to_dicts() if hasattr(objects, "to_dicts") else objects
+    return scene, {**doc, "objects": objects}
 
 
 def convert_file(

@@ -32,7 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from ..object_table import CONE, POLYGON, SPHERE
 from ..scene import FORMAT, SceneError
+from .nff_columns import Columns, run_length
 
 __all__ = ["ENTITIES", "NO_HIGHLIGHT", "looks_like_nff", "parse_nff", "parse_nff_located"]
 
@@ -134,12 +136,8 @@ class _Parser:
         self.material_at: dict[str, int] = {}  # name -> token index of its first f line
         self.current: tuple | None = None  # (key, doc) of the last f line
         self.current_at = -1
-        self.objects: list[dict] = []
-        self.object_at: list[int] = []  # token index of each object's entity
         self.run: dict[str, Any] | None = None  # open pp run
-        self.poly_values: list[float] = []  # every polygon's coordinates, in order
-        self.poly_pending: list[tuple[dict, int, int]] = []  # (object, first vertex, count)
-        self.poly_count = 0
+        self.cols = Columns()  # the objects, as columns (tracer/loaders/nff_columns.py)
 
     # -- errors --------------------------------------------------------------------------------
     def error(self, token: int, msg: str) -> SceneError:
@@ -225,24 +223,20 @@ class _Parser:
             t = toks[i]
             head = i
             if t == "s":
-                x, y, z, r = self.fields(i + 1, "s", head)
-                self.add({"type": "sphere", "center": [x, y, z], "radius": r}, head)
-                i += 5
+                prev = i + 5 * (self.rows(i, 5, "s", None, SPHERE) - 1)
+                i = prev + 5
+                continue
             elif t == "p":
-                i = self.polygon(i)
+                nv = self.count(i + 1, head)
+                prev = i + (2 + 3 * nv) * (self.rows(i, 2 + 3 * nv, "p", toks[i + 1], POLYGON) - 1)
+                i = prev + 2 + 3 * nv
+                continue
             elif t == "pp":
                 i = self.patch(i)
             elif t == "c":
-                v = self.fields(i + 1, "c", head)
-                obj = {
-                    "type": "cone",
-                    "base": v[0:3],
-                    "base_radius": v[3],
-                    "apex": v[4:7],
-                    "apex_radius": v[7],
-                }
-                self.add(obj, head)
-                i += 9
+                prev = i + 9 * (self.rows(i, 9, "c", None, CONE) - 1)
+                i = prev + 9
+                continue
             elif t == "f":
                 i = self.material(i)
             elif t == "l":
@@ -274,7 +268,6 @@ class _Parser:
                 )
             prev = head
         self.close_run()
-        self.fill_polygons()
         return self.document()
 
     def viewpoint(self, i: int) -> int:
@@ -349,35 +342,41 @@ class _Parser:
             self.material_at[name] = self.current_at
         return name
 
-    def add(self, obj: dict, head: int) -> None:
+    def rows(self, i: int, stride: int, head_tok: str, count_tok: str | None, kind: int) -> int:
+        """The run of entities like the one at toks[i] (same letter, same vertex count, no
+        other entity between), read in one batch; returns how many. A run whose numbers are not
+        all finite is read entity by entity instead, which raises the error naming the token."""
         self.close_run()
-        obj["material"] = self.material_name(head)
-        self.objects.append(obj)
-        self.object_at.append(head)
+        if self.current is None:  # as entity by entity: its numbers first, then the material
+            self.entity_values(i, kind)
+        name = self.material_name(i)
+        count = run_length(self.toks, i, stride, head_tok, count_tok)
+        first = 1 if count_tok is None else 2
+        block = self.toks[i : i + count * stride]
+        try:
+            cols = [list(map(float, block[o::stride])) for o in range(first, stride)]
+            values = np.array(cols, dtype=np.float64).T
+            ok = bool(np.isfinite(values).all())
+        except ValueError:
+            ok = False
+        if not ok:  # one by one: the error names the token (or the run is fine after all)
+            values = np.array([self.entity_values(i + k * stride, kind) for k in range(count)])
+        heads = np.arange(i, i + count * stride, stride)
+        self.cols.add(kind, int(name[1:]), heads, values)
+        return count
 
-    def polygon(self, i: int) -> int:
-        head = i
-        nv = self.count(i + 1, head)
-        start = i + 2
+    def entity_values(self, head: int, kind: int) -> list[float]:
+        """One sphere's, cone's or polygon's numbers (raising the error that names a bad one)."""
+        if kind == SPHERE:
+            return self.fields(head + 1, "s", head)
+        if kind == CONE:
+            return self.fields(head + 1, "c", head)
+        nv = self.count(head + 1, head)
 
         def what(j: int) -> str:
             return f"{'xyz'[j % 3]} of vertex {j // 3 + 1}/{nv}"
 
-        self.poly_values.extend(self.numbers(start, 3 * nv, head, what))
-        obj = {"type": "polygon", "vertices": None}
-        self.add(obj, head)
-        self.poly_pending.append((obj, self.poly_count, nv))
-        self.poly_count += nv
-        return start + 3 * nv
-
-    def fill_polygons(self) -> None:
-        """Give the polygons their vertex lists (one numpy conversion for all of them)."""
-        if not self.poly_pending:
-            return
-        flat = np.array(self.poly_values, dtype=np.float64).reshape(-1, 3).tolist()
-        for obj, start, nv in self.poly_pending:
-            obj["vertices"] = flat[start : start + nv]
-        self.poly_pending, self.poly_values = [], []
+        return self.numbers(head + 2, 3 * nv, head, what)
 
     def patch(self, i: int) -> int:
         head = i
@@ -437,8 +436,7 @@ class _Parser:
             "normals": data[:, 3:].tolist(),
             "material": run["material"],
         }
-        self.objects.append(obj)
-        self.object_at.append(run["at"])
+        self.cols.add_other(obj, run["at"])
 
     # -- the document --------------------------------------------------------------------------
     def document(self) -> dict:
@@ -467,7 +465,7 @@ class _Parser:
             "ambient": [1.0, 1.0, 1.0],
             "lights": lights,
             "materials": self.material_docs,
-            "objects": self.objects,
+            "objects": self.cols.columns(list(self.material_docs)),
         }
 
     def locator(self) -> Callable[[str], int | None]:
@@ -480,7 +478,7 @@ class _Parser:
             head = parts[0]
             try:
                 if head == "objects" and len(parts) > 1:
-                    return self.object_at[int(parts[1])]
+                    return int(self.cols.at()[int(parts[1])])
                 if head == "lights" and len(parts) > 1:
                     return light_at[int(parts[1])]
                 if head == "materials" and len(parts) > 1:
@@ -550,4 +548,6 @@ def parse_nff(text: str, name: str = "<nff>") -> dict:
     Raises :class:`SceneError` at ``line N`` for unknown entities, missing or non-finite numbers,
     bad vertex counts and cut-short entities; at ``name`` if there is no ``v`` viewpoint.
     """
-    return _without_gc(_Parser(text, name).parse)
+    doc = _without_gc(_Parser(text, name).parse)
+    doc["objects"] = _without_gc(doc["objects"].to_dicts)
+    return doc
