@@ -52,8 +52,12 @@ def mount(size: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
     step, amp = n, 0.5
     while step > 1:  # diamond-square midpoint displacement, coarse to fine
         half = step // 2
-        h[half::step, half::step] = (h[:-1:step, :-1:step] + h[step::step, step::step]
-                                     + h[:-1:step, step::step] + h[step::step, :-1:step]) / 4
+        h[half::step, half::step] = (
+            h[:-1:step, :-1:step]
+            + h[step::step, step::step]
+            + h[:-1:step, step::step]
+            + h[step::step, :-1:step]
+        ) / 4
         h[half::step, half::step] += amp * rng.uniform(-1, 1, h[half::step, half::step].shape)
         h[::step, half::step] = (h[::step, :-1:step] + h[::step, step::step]) / 2
         h[half::step, ::step] = (h[:-1:step, ::step] + h[step::step, ::step]) / 2
@@ -97,8 +101,12 @@ def nff(kind: str, size: int) -> str:
         from sphereflake import sphereflake
 
         spheres = sphereflake(size)
-        out += ["f 1 0.75 0.33 0.8 0 100000 0 1\np 4\n12 12 -0.5\n-12 12 -0.5\n-12 -12 -0.5\n"
-                "12 -12 -0.5\n", "f 1 0.9 0.7 0.5 0.5 3.0827 0 1\n", _rows("s ", spheres)]
+        out += [
+            "f 1 0.75 0.33 0.8 0 100000 0 1\np 4\n12 12 -0.5\n-12 12 -0.5\n-12 -12 -0.5\n"
+            "12 -12 -0.5\n",
+            "f 1 0.9 0.7 0.5 0.5 3.0827 0 1\n",
+            _rows("s ", spheres),
+        ]
     return "".join(out)
 
 

@@ -1,9 +1,11 @@
 """Validating an uploaded scene completely, then queueing it: nothing is queued on any error.
 
 Validation writes the uploaded files to a temporary folder, loads the document against it
-(`load_scene`), checks that every file a mesh reads was uploaded, and builds the `World` (which
-loads the meshes and proves the scene traceable). Only then is the scene stored under its content
-hash and the job created (one MULTI/EXEC in `Queue.create_job`).
+(`load_scene`), checks that every file a mesh reads was uploaded, and reads and checks each mesh
+file (`check_meshes`: triangles there, coordinates finite, indices in range) without building a
+`World` or its BVH: that is the workers' job, done once per scene per worker (a scene that
+still fails to build there fails its job with the error). Only then is the scene stored under its
+content hash and the job created (one MULTI/EXEC in `Queue.create_job`).
 """
 
 from __future__ import annotations
@@ -15,9 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from tracer.identity import canonical_json, mesh_files, scene_hash
+from tracer.loaders.meshes import check_meshes
 from tracer.loading import load_scene
 from tracer.scene import Scene, SceneError
-from tracer.world import World
 from worker import scene_cache
 from worker.queue import Queue
 
@@ -131,7 +133,7 @@ def _check_scene(
     if missing:
         raise _invalid(upload.doc_name, missing)
     try:
-        World(scene)
+        check_meshes(scene)  # every mesh file read and checked; the workers build the World
         digest = scene_hash(scene)
     except SceneError as exc:
         raise _invalid(upload.doc_name, exc.errors) from None

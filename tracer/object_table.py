@@ -275,8 +275,9 @@ class ObjectTable(Sequence):
 
     def material_names(self) -> list[str]:
         """Every object's material name, in document order."""
-        arr = np.array(self.names + [""], dtype=object)[np.where(self.material >= 0,
-                                                                 self.material, len(self.names))]
+        arr = np.array(self.names + [""], dtype=object)[
+            np.where(self.material >= 0, self.material, len(self.names))
+        ]
         for index, model in self.models.items():
             arr[index] = model.material
         return arr.tolist()
@@ -290,8 +291,12 @@ class ObjectTable(Sequence):
             return model
         k, r, name = int(self.array_kind[index]), int(self.row[index]), self.material_name(index)
         if k == SPHERE:
-            return Sphere.model_construct(type="sphere", center=tuple(self.sph_center[r].tolist()),
-                                          radius=float(self.sph_radius[r]), material=name)
+            return Sphere.model_construct(
+                type="sphere",
+                center=tuple(self.sph_center[r].tolist()),
+                radius=float(self.sph_radius[r]),
+                material=name,
+            )
         if k == CONE:
             return Cone.model_construct(
                 type="cone", base=tuple(self.cone_base[r].tolist()),
@@ -452,8 +457,9 @@ def _merge_models(cols: ObjectColumns, models: dict[int, BaseModel]) -> ObjectCo
         return [[getattr(m, a) for m in ms] for a in attrs]
 
     out = ObjectColumns(cols.count, kind, material, names, other=list(cols.other))
-    out.sph_center, out.sph_radius = merged(SPHERE, [cols.sph_center, cols.sph_radius],
-                                            values(SPHERE, ("center", "radius")))
+    out.sph_center, out.sph_radius = merged(
+        SPHERE, [cols.sph_center, cols.sph_radius], values(SPHERE, ("center", "radius"))
+    )
     (out.cone_base, out.cone_base_radius, out.cone_apex, out.cone_apex_radius) = merged(
         CONE, [cols.cone_base, cols.cone_base_radius, cols.cone_apex, cols.cone_apex_radius],
         values(CONE, ("base", "base_radius", "apex", "apex_radius")))  # fmt: skip

@@ -92,9 +92,7 @@ def _dump_objects(table: ObjectTable, info: SerializationInfo) -> list[dict]:
 
 
 # validated as arrays (tracer/object_table.py), dumped as the document's list of objects
-Objects = Annotated[
-    ObjectTable, PlainValidator(validate_objects), PlainSerializer(_dump_objects)
-]
+Objects = Annotated[ObjectTable, PlainValidator(validate_objects), PlainSerializer(_dump_objects)]
 
 
 # -- models ----------------------------------------------------------------------------------------
@@ -216,8 +214,6 @@ class Material(BaseModel):
     checker: Checker | None = None
 
 
-
-
 class Scene(BaseModel):
     """A whole scene-v1 document. ``base_dir`` (not part of the document) resolves mesh paths."""
 
@@ -288,4 +284,3 @@ class Scene(BaseModel):
         if not path.is_relative_to(base):
             raise SceneError.at(loc, f"{obj.path!r} resolves outside the scene folder")
         return path
-

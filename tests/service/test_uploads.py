@@ -314,3 +314,24 @@ def test_check_scene_refuses_a_gltf_that_reads_outside_the_upload(tmp_path):
     with raises(422, "objects.6.path") as info:
         check_scene(up, tmp_path)
     assert "outside the upload" in info.value.detail
+
+
+def test_check_scene_reads_the_meshes_but_builds_no_world(tmp_path, monkeypatch):
+    """Issue 13: the API built the whole World (merged vertices, normals, the BVH) of every
+    upload to prove it traceable: a 1 M-triangle mesh cost it 2.2 s and 900 MiB. It now reads
+    and checks the mesh files only; the workers build the World."""
+
+    def no_world(*_args, **_kwargs):
+        raise AssertionError("the API built a World")
+
+    monkeypatch.setattr("tracer.world.World.__init__", no_world)
+    monkeypatch.setattr("tracer.native.hits.NativeHits.__init__", no_world)
+    up = Upload(json.dumps(mesh_doc()).encode(), "s.json", {"meshes/tri.obj": TRIANGLE_OBJ})
+    assert check_scene(up, tmp_path).assets == {"meshes/tri.obj": TRIANGLE_OBJ}
+    # and a mesh the World could not read is refused, at the mesh's path
+    bad = TRIANGLE_OBJ.replace(b"f 1 2 3", b"f 1 2 9")
+    up = Upload(json.dumps(mesh_doc()).encode(), "s.json", {"meshes/tri.obj": bad})
+    with raises(422, "objects.6.path") as info:
+        (tmp_path / "2").mkdir()
+        check_scene(up, tmp_path / "2")
+    assert "meshes/tri.obj" in info.value.errors[0]["msg"]

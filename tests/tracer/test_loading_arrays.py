@@ -43,8 +43,7 @@ def test_nff_error_in_the_50000th_polygon_names_its_line():
         load_scene(_nff("x"), kind="nff")
     here = _line_of_polygon(BAD)
     assert str(err.value) == (
-        f"line {here + 2}: expected a number (y of vertex 2/3 of 'p 3' at line {here}), "
-        "got 'x'"
+        f"line {here + 2}: expected a number (y of vertex 2/3 of 'p 3' at line {here}), got 'x'"
     )
 
 
@@ -91,8 +90,10 @@ def test_json_error_in_the_50000th_polygon_names_its_field():
         load_scene(json.dumps(_doc(objects)))
     assert err.value.errors == [
         {"loc": f"objects.{BAD}.vertices.1.1", "msg": "expected a number, got 'x'"},
-        {"loc": f"objects.{BAD + 1}.vertices.2",
-         "msg": "expected a list of 3 numbers, got 2 items"},
+        {
+            "loc": f"objects.{BAD + 1}.vertices.2",
+            "msg": "expected a list of 3 numbers, got 2 items",
+        },
     ]
 
 

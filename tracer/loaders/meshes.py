@@ -160,6 +160,32 @@ def load_mesh(
     return _finish(mesh.vertices, mesh.faces, path, where, transform, smooth)
 
 
+def _checked(vertices: Any, faces: Any, path: Path, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices float64 (n, 3), faces int64 (m, 3)), or the SceneError of a bad mesh."""
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if not np.isfinite(v).all():
+        raise SceneError.at(where, f"mesh file {path} has non-finite vertex coordinates")
+    if f.min() < 0 or f.max() >= len(v):
+        raise SceneError.at(where, f"mesh file {path} has face indices out of range")
+    return v, f
+
+
+def check_meshes(scene: Scene) -> int:
+    """Read every mesh file of the scene and check it as load_mesh does (triangles there,
+    coordinates finite, face indices in range), with none of the rest (no merging, normals,
+    transforms, and no World or BVH): what the API checks at submission, so that an upload is
+    not built twice. Returns the meshes' triangle count."""
+    count = 0
+    for index, obj in scene.objects.models.items():
+        if isinstance(obj, Mesh):
+            where = f"objects.{index}.path"
+            path = scene.mesh_path(index)
+            mesh = _read(path, where)
+            count += len(_checked(mesh.vertices, mesh.faces, path, where)[1])
+    return count
+
+
 def _finish(
     vertices: Any,
     faces: Any,
@@ -169,12 +195,7 @@ def _finish(
     smooth: bool,
 ) -> MeshArrays:
     """Checked, (smoothed,) transformed arrays of a mesh read from ``path``."""
-    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    if not np.isfinite(v).all():
-        raise SceneError.at(where, f"mesh file {path} has non-finite vertex coordinates")
-    if f.min() < 0 or f.max() >= len(v):
-        raise SceneError.at(where, f"mesh file {path} has face indices out of range")
+    v, f = _checked(vertices, faces, path, where)
     normals = None
     if smooth:
         v, f = _merge_duplicates(v, f)
