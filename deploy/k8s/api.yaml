@@ -1,5 +1,7 @@
 # The API, dashboard and assembler (`rayfarm serve`). One replica: the assembled images live on
-# its ReadWriteOnce volume (RAYFARM_DATA), and KEDA reads the queue depth from its /metrics.
+# its ReadWriteOnce volume (RAYFARM_DATA), and KEDA reads the queue depth from its /metrics (with
+# a token: keda.yaml). Redis as its default user (Secret rayfarm-redis, key password); the admin
+# token from the Secret rayfarm-api (key admin-token).
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
@@ -57,6 +59,12 @@ spec:
                   key: password
             - name: REDIS_URL # $(REDIS_PASSWORD) is expanded by Kubernetes: defined above
               value: redis://:$(REDIS_PASSWORD)@rayfarm-redis:6379/0
+            # the token named admin (>= 32 characters); a new value and a restart rotate it
+            - name: RAYFARM_ADMIN_TOKEN
+              valueFrom:
+                secretKeyRef:
+                  name: rayfarm-api
+                  key: admin-token
             - name: RAYFARM_DATA
               value: /var/lib/rayfarm
           ports:

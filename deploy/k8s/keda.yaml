@@ -3,6 +3,25 @@
 # Prometheus format (KEDA >= 2.14). Not the redis-streams scaler: it watches ONE stream and
 # group, and each job has a stream of its own (rf:job:{id}:tiles), created and deleted with the
 # job (docs/deploy.md, "Autoscaling"). 0 workers when idle.
+#
+# /metrics needs a token (any valid one): KEDA sends `Authorization: Bearer <token>` with the
+# token from the Secret rayfarm-keda (key token), through the TriggerAuthentication below. Give
+# KEDA a `user` token of its own, so that it can be revoked alone and can see no one's jobs:
+#   rayfarm token create keda --server URL --token ADMIN_TOKEN   # prints the token once
+#   kubectl -n rayfarm create secret generic rayfarm-keda --from-literal=token=rf_...
+apiVersion: keda.sh/v1alpha1
+kind: TriggerAuthentication
+metadata:
+  name: rayfarm-keda
+  labels:
+    app.kubernetes.io/name: rayfarm-worker
+    app.kubernetes.io/part-of: rayfarm
+spec:
+  secretTargetRef:
+    - parameter: token # the metrics-api scaler's bearer token (authMode: bearer)
+      name: rayfarm-keda
+      key: token
+---
 apiVersion: keda.sh/v1alpha1
 kind: ScaledObject
 metadata:
@@ -41,7 +60,10 @@ spec:
     - type: metrics-api
       name: queue-depth
       metricType: AverageValue # replicas = ceil(queue depth / targetValue)
+      authenticationRef:
+        name: rayfarm-keda # the TriggerAuthentication above
       metadata:
+        authMode: bearer
         url: http://rayfarm-api.rayfarm.svc.cluster.local:8000/metrics
         format: prometheus
         valueLocation: rayfarm_queue_depth

@@ -1,5 +1,7 @@
-# Only the farm's own pods reach Redis (the API and the workers; the password is the second
-# lock). Takes effect where the cluster's network plugin enforces NetworkPolicy.
+# Only the farm's own pods reach Redis (the API and the workers); the passwords are the second
+# lock, and the workers' ACL user (rf:* keys, the tile protocol's commands) the third: a worker
+# pod cannot read the API's tokens or flush the farm. KEDA reaches the API's /metrics (not
+# Redis) with a token of its own. Takes effect where the network plugin enforces NetworkPolicy.
 apiVersion: networking.k8s.io/v1
 kind: NetworkPolicy
 metadata:

@@ -1,5 +1,7 @@
-# Redis: one replica on a persistent volume, append-only file on (fsync every second), password
-# from the Secret rayfarm-redis. `noeviction`: the farm's state must never be evicted to make room.
+# Redis: one replica on a persistent volume, append-only file on (fsync every second), the
+# default user's password (the API's) and the workers' ACL user `rayfarm-worker` (worker/keys.py
+# WORKER_ACL) from the Secret rayfarm-redis (keys password, worker-password). `noeviction`: the
+# farm's state must never be evicted to make room.
 apiVersion: v1
 kind: Service
 metadata:
@@ -49,14 +51,21 @@ spec:
       containers:
         - name: redis
           image: redis:7.4.2-alpine
-          # the password goes to a file on the pod's /tmp, so that it is in neither Redis's
-          # command line nor its environment (the probes get it from the container spec)
+          # the passwords go to a file on the pod's /tmp, so that they are in neither Redis's
+          # command line nor its environment (the probes get REDIS_PASSWORD from the container
+          # spec); the workers' user has worker/keys.py's WORKER_ACL word for word; an empty
+          # password stops it (the tests run this script)
           command: ["sh", "-c"]
           args:
             - |
+              set -eu
               umask 077
+              [ -n "$REDIS_PASSWORD" ] || { echo "redis: Secret rayfarm-redis key password is empty" >&2; exit 1; }
+              [ -n "$RAYFARM_WORKER_PASSWORD" ] || { echo "redis: Secret rayfarm-redis key worker-password is empty" >&2; exit 1; }
               printf 'requirepass "%s"\n' "$REDIS_PASSWORD" > /tmp/redis-auth.conf
-              unset REDIS_PASSWORD
+              printf 'user rayfarm-worker reset on ">%s" resetkeys ~rf:* resetchannels -@all +@connection +@read +@write +@keyspace +@stream +@hash +@set +@sortedset +@string +@list +@scripting -@dangerous -@admin\n' \
+                "$RAYFARM_WORKER_PASSWORD" >> /tmp/redis-auth.conf
+              unset REDIS_PASSWORD RAYFARM_WORKER_PASSWORD
               exec redis-server /tmp/redis-auth.conf --dir /data --appendonly yes \
                 --appendfsync everysec --save '' --maxmemory 3gb --maxmemory-policy noeviction
           env:
@@ -65,6 +74,11 @@ spec:
                 secretKeyRef:
                   name: rayfarm-redis
                   key: password
+            - name: RAYFARM_WORKER_PASSWORD
+              valueFrom:
+                secretKeyRef:
+                  name: rayfarm-redis
+                  key: worker-password
           ports:
             - name: redis
               containerPort: 6379

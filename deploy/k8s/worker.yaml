@@ -41,13 +41,15 @@ spec:
               valueFrom:
                 fieldRef:
                   fieldPath: metadata.name
-            - name: REDIS_PASSWORD
+            # the workers' own ACL user (worker/keys.py WORKER_ACL): only this key of the Secret,
+            # never the default user's password nor the API's admin token
+            - name: RAYFARM_WORKER_PASSWORD
               valueFrom:
                 secretKeyRef:
                   name: rayfarm-redis
-                  key: password
-            - name: REDIS_URL
-              value: redis://:$(REDIS_PASSWORD)@rayfarm-redis:6379/0
+                  key: worker-password
+            - name: REDIS_URL # $(RAYFARM_WORKER_PASSWORD) is expanded by Kubernetes: defined above
+              value: redis://rayfarm-worker:$(RAYFARM_WORKER_PASSWORD)@rayfarm-redis:6379/0
             - name: RAYFARM_LEASE_MS # a tile idle this long goes to another worker
               value: "30000"
             - name: RAYFARM_HEARTBEAT_S # heartbeat and lease renewal; <= lease / 3

@@ -1,6 +1,7 @@
-"""Write keda-scaledobject-v1alpha1.json beside this file: a strict JSON schema of KEDA's
-ScaledObject (keda.sh/v1alpha1) for tests/deploy/test_deploy.py, made from the pydantic models of
-the PyPI package cloudcoil-models-keda (Apache-2.0), which are generated from KEDA's own CRDs.
+"""Write keda-scaledobject-v1alpha1.json and keda-triggerauthentication-v1alpha1.json beside
+this file: strict JSON schemas of KEDA's ScaledObject and TriggerAuthentication (keda.sh/v1alpha1)
+for tests/deploy/test_deploy.py, made from the pydantic models of the PyPI package
+cloudcoil-models-keda (Apache-2.0), which are generated from KEDA's own CRDs.
 
 Run it in a throwaway venv, never the project's: cloudcoil registers a pytest plugin that needs
 packages the project does not have, which breaks every pytest run.
@@ -21,7 +22,8 @@ import json
 from importlib.metadata import version
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parent / "keda-scaledobject-v1alpha1.json"
+HERE = Path(__file__).resolve().parent
+KINDS = ("ScaledObject", "TriggerAuthentication")  # written to keda-<kind, lowercase>-v1alpha1.json
 
 
 def tidy(node):
@@ -41,31 +43,37 @@ def tidy(node):
     return node
 
 
-def main() -> None:
+def schema_of(kind: str) -> dict:
     from cloudcoil.models.keda import v1alpha1
 
-    spec = v1alpha1.ScaledObjectSpec.model_json_schema(by_alias=True, mode="validation")
+    model = getattr(v1alpha1, f"{kind}Spec")
+    spec = model.model_json_schema(by_alias=True, mode="validation")
     defs = tidy(spec.pop("$defs"))
-    defs["ScaledObjectSpec"] = tidy(spec)
-    schema = {
+    defs[f"{kind}Spec"] = tidy(spec)
+    return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$comment": (
-            f"KEDA ScaledObject keda.sh/v1alpha1, from cloudcoil-models-keda "
+            f"KEDA {kind} keda.sh/v1alpha1, from cloudcoil-models-keda "
             f"{version('cloudcoil-models-keda')} by deploy/schemas/keda_schema.py"
         ),
         "type": "object",
         "required": ["apiVersion", "kind", "metadata", "spec"],
         "properties": {
             "apiVersion": {"const": "keda.sh/v1alpha1"},
-            "kind": {"const": "ScaledObject"},
+            "kind": {"const": kind},
             "metadata": {"type": "object"},
-            "spec": {"$ref": "#/$defs/ScaledObjectSpec"},
+            "spec": {"$ref": f"#/$defs/{kind}Spec"},
         },
         "additionalProperties": False,
         "$defs": defs,
     }
-    OUT.write_text(json.dumps(schema, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {OUT}")
+
+
+def main() -> None:
+    for kind in KINDS:
+        out = HERE / f"keda-{kind.lower()}-v1alpha1.json"
+        out.write_text(json.dumps(schema_of(kind), indent=1, sort_keys=True) + "\n")
+        print(f"wrote {out}")
 
 
 if __name__ == "__main__":

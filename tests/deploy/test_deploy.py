@@ -11,7 +11,12 @@
   schemas of kubernetes-validate (strict: unknown fields fail) for the oldest and newest
   versions it ships; KEDA's ScaledObject (a CRD) against deploy/schemas/
   keda-scaledobject-v1alpha1.json (KEDA's CRD as modelled by cloudcoil-models-keda) with its
-  metadata and HPA behavior against Kubernetes' own types; then the wiring between them.
+  metadata and HPA behavior against Kubernetes' own types, and its TriggerAuthentication against
+  deploy/schemas/keda-triggerauthentication-v1alpha1.json; then the wiring between them.
+- the credentials: each process gets its own (the API Redis's default user and the admin token,
+  the workers their ACL user with worker.keys.WORKER_ACL exactly, KEDA a token of its own), and
+  Redis's start-up scripts of both are run by sh on fake secrets, then the redis-server they
+  exec, to show that the config file they write is one Redis takes, with the rules meant.
 - deploy/healthcheck.py: against the session's real Redis and a real worker process.
 """
 
@@ -36,7 +41,10 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
+import redis
 import yaml
+
+from worker.keys import WORKER_ACL, WORKER_USER
 
 ROOT = Path(__file__).resolve().parents[2]
 DEPLOY = ROOT / "deploy"
@@ -45,6 +53,7 @@ DOCKERIGNORE = DEPLOY / "Dockerfile.dockerignore"
 COMPOSE = ROOT / "docker-compose.yml"
 K8S = DEPLOY / "k8s"
 KEDA_SCHEMA = DEPLOY / "schemas" / "keda-scaledobject-v1alpha1.json"
+KEDA_AUTH_SCHEMA = DEPLOY / "schemas" / "keda-triggerauthentication-v1alpha1.json"
 HEALTHCHECK = DEPLOY / "healthcheck.py"
 HEALTHCHECK_IN_IMAGE = "/opt/rayfarm/healthcheck.py"
 SOURCE_DIRS = ("tracer", "worker", "service")
@@ -384,9 +393,17 @@ def compose_raw() -> dict:
     return yaml.safe_load(COMPOSE.read_text())  # resolves the <<: *rayfarm merge keys
 
 
+# the three secrets of .env, distinct so that each one's reach can be told from the others'
+COMPOSE_ENV = {"REDIS_PASSWORD": "0123abcd", "RAYFARM_WORKER_PASSWORD": "4567cdef",
+               "RAYFARM_ADMIN_TOKEN": "adm1n" * 8}  # fmt: skip
+# the line both Redis set-ups write into their config file for the workers' ACL user: the rules
+# of worker/keys.py word for word, as `rayfarm up` writes them (worker/redis_server.py)
+WORKER_USER_LINE = f"printf 'user {WORKER_USER} reset on \">%s\" {WORKER_ACL}\\n'"
+
+
 @pytest.fixture(scope="module")
 def compose(compose_raw) -> dict:
-    return interpolate(compose_raw, {"REDIS_PASSWORD": "0123abcd"})
+    return interpolate(compose_raw, COMPOSE_ENV)
 
 
 def validator(schema: dict):
@@ -415,12 +432,15 @@ def test_compose_schema_is_strict(compose):
     assert list(v.iter_errors(bad))
 
 
-def test_compose_needs_only_the_password(compose_raw):
+def test_compose_needs_the_three_secrets(compose_raw):
+    """REDIS_PASSWORD, RAYFARM_WORKER_PASSWORD and RAYFARM_ADMIN_TOKEN, each refused when
+    missing with a message that names it; every other variable has a default."""
     required: set[str] = set()
-    interpolate(compose_raw, {"REDIS_PASSWORD": "x"}, required)
-    assert required == {"REDIS_PASSWORD"}
-    with pytest.raises(KeyError, match="REDIS_PASSWORD"):
-        interpolate(compose_raw, {})
+    interpolate(compose_raw, COMPOSE_ENV, required)
+    assert required == set(COMPOSE_ENV)
+    for name in COMPOSE_ENV:
+        with pytest.raises(KeyError, match=f"{name}: set {name} in .env"):
+            interpolate(compose_raw, {k: v for k, v in COMPOSE_ENV.items() if k != name})
 
 
 def test_compose_farm(compose):
@@ -428,22 +448,27 @@ def test_compose_farm(compose):
     assert set(services) == {"redis", "api", "worker"}
     redis_svc, api, worker = services["redis"], services["api"], services["worker"]
 
-    # Redis: AOF, a password from a secret, a named volume, healthy before the others start
+    # Redis: AOF, two passwords from secrets, a named volume, healthy before the others start
     script = " ".join(redis_svc["command"])
     assert "--appendonly yes" in script and "--appendfsync everysec" in script
     assert "noeviction" in script and "/run/secrets/redis_password" in script
-    assert "requirepass" in script and "REDIS_PASSWORD" not in json.dumps(redis_svc)
-    assert redis_svc["secrets"] == ["redis_password"]
-    assert compose["secrets"]["redis_password"] == {"environment": "REDIS_PASSWORD"}
+    assert "requirepass" in script and "/run/secrets/redis_worker_password" in script
+    assert redis_svc["secrets"] == ["redis_password", "redis_worker_password"]
+    assert compose["secrets"] == {
+        "redis_password": {"environment": "REDIS_PASSWORD"},
+        "redis_worker_password": {"environment": "RAYFARM_WORKER_PASSWORD"}}  # fmt: skip
+    for name, value in COMPOSE_ENV.items():  # no secret in Redis's environment or command line
+        assert name not in json.dumps(redis_svc) and value not in json.dumps(redis_svc), name
     volume = redis_svc["volumes"][0].split(":")
     assert volume[1] == "/data" and volume[0] in compose["volumes"]
     assert redis_svc["ports"] == ["127.0.0.1:6379:6379"]  # not on every interface by default
     assert redis_svc["user"] == "redis"
 
-    # the API and the workers: one image, REDIS_URL with the password, health checks, restarts
+    # the API and the workers: one image, REDIS_URL with their own users, health checks, restarts
     assert api["image"] == worker["image"] and api["build"]["dockerfile"] == "deploy/Dockerfile"
+    assert api["environment"]["REDIS_URL"] == "redis://:0123abcd@redis:6379/0"  # default user
+    assert worker["environment"]["REDIS_URL"] == f"redis://{WORKER_USER}:4567cdef@redis:6379/0"
     for name, svc in (("api", api), ("worker", worker)):
-        assert svc["environment"]["REDIS_URL"] == "redis://:0123abcd@redis:6379/0", name
         assert svc["depends_on"]["redis"]["condition"] == "service_healthy", name
         assert svc["restart"] == "unless-stopped", name
         assert svc["healthcheck"]["test"][:3] == ["CMD", "python", HEALTHCHECK_IN_IMAGE], name
@@ -469,12 +494,45 @@ def test_compose_farm(compose):
 
 def test_compose_variables_reach_the_workers(compose_raw):
     """Workers on another machine: REDIS_HOST/REDIS_PORT point them at the Redis machine."""
-    env = {"REDIS_PASSWORD": "pw", "REDIS_HOST": "10.1.2.3", "REDIS_PORT": "6380",
-           "RAYFARM_WORKERS": "6", "REDIS_PUBLISH": "10.1.2.3:6380"}  # fmt: skip
+    env = {**COMPOSE_ENV, "RAYFARM_WORKER_PASSWORD": "pw", "REDIS_HOST": "10.1.2.3",
+           "REDIS_PORT": "6380", "RAYFARM_WORKERS": "6",
+           "REDIS_PUBLISH": "10.1.2.3:6380"}  # fmt: skip
     doc = interpolate(compose_raw, env)
-    assert doc["services"]["worker"]["environment"]["REDIS_URL"] == "redis://:pw@10.1.2.3:6380/0"
+    want = f"redis://{WORKER_USER}:pw@10.1.2.3:6380/0"
+    assert doc["services"]["worker"]["environment"]["REDIS_URL"] == want
     assert doc["services"]["worker"]["deploy"]["replicas"] == "6"
     assert doc["services"]["redis"]["ports"] == ["10.1.2.3:6380:6379"]
+    # the API runs beside Redis, on the compose network, whatever the workers are told
+    assert doc["services"]["api"]["environment"]["REDIS_URL"] == "redis://:0123abcd@redis:6379/0"
+
+
+def test_compose_redis_creates_the_worker_user(compose_raw, compose):
+    """Redis's start-up writes the workers' ACL user with worker.keys.WORKER_ACL exactly, its
+    password from the secret file (never a variable of the compose file)."""
+    (script,) = [a for a in compose["services"]["redis"]["command"] if "redis-server" in a]
+    assert script.count("printf 'user ") == 1 and WORKER_USER_LINE in script
+    line = script[script.index(WORKER_USER_LINE) :].split(">>")[0]
+    assert '"$worker_password"' in line
+    assert "\nworker_password=$(cat /run/secrets/redis_worker_password)\n" in script
+    raw = compose_raw["services"]["redis"]["command"]
+    assert "RAYFARM_WORKER_PASSWORD" not in json.dumps(raw)
+
+
+def test_compose_workers_hold_no_api_secret(compose_raw, compose):
+    """The workers get their own Redis user's password and nothing else: not the default user's
+    password, not the admin token, no token at all, no secret files. The admin token is the
+    API's alone, from .env."""
+    api, worker = compose["services"]["api"], compose["services"]["worker"]
+    env = worker["environment"]
+    assert "secrets" not in worker and "env_file" not in worker
+    assert not [k for k in env if "TOKEN" in k or k in COMPOSE_ENV and k != "REDIS_URL"]
+    for name in ("REDIS_PASSWORD", "RAYFARM_ADMIN_TOKEN"):
+        assert COMPOSE_ENV[name] not in json.dumps(worker), name
+    assert "rf_" not in json.dumps(env)
+    assert api["environment"]["RAYFARM_ADMIN_TOKEN"] == COMPOSE_ENV["RAYFARM_ADMIN_TOKEN"]
+    raw = compose_raw["services"]["api"]["environment"]["RAYFARM_ADMIN_TOKEN"]
+    assert raw.startswith("${RAYFARM_ADMIN_TOKEN:?set RAYFARM_ADMIN_TOKEN in .env")
+    assert COMPOSE_ENV["RAYFARM_WORKER_PASSWORD"] not in json.dumps(api)
 
 
 # == Kubernetes ==================================================================================
@@ -527,6 +585,18 @@ def manifests() -> list[dict]:
     return docs
 
 
+def example_secrets() -> dict[str, dict]:
+    """secret.example.yaml's Secrets by name."""
+    docs = yaml.safe_load_all((K8S / "secret.example.yaml").read_text())
+    return {d["metadata"]["name"]: d for d in docs if d}
+
+
+def secret_refs(c: dict) -> set[tuple[str, str]]:
+    """(Secret, key) of every secretKeyRef in a container's env."""
+    refs = (e.get("valueFrom", {}).get("secretKeyRef") for e in c.get("env", []))
+    return {(r["name"], r["key"]) for r in refs if r}
+
+
 def by_kind(docs: list[dict], kind: str, name: str | None = None) -> dict:
     hits = [d for d in docs if d["kind"] == kind and name in (None, d["metadata"]["name"])]
     assert len(hits) == 1, f"{kind} {name}: {len(hits)} found"
@@ -545,7 +615,7 @@ def k8s_versions() -> list[str]:
 @pytest.mark.parametrize("version", k8s_versions())
 def test_k8s_manifests_validate_against_the_kubernetes_schemas(manifests, version):
     kv = pytest.importorskip("kubernetes_validate.utils", reason="pip install kubernetes-validate")
-    docs = [*manifests, yaml.safe_load((K8S / "secret.example.yaml").read_text())]
+    docs = [*manifests, *example_secrets().values()]
     checked = []
     for doc in docs:
         if doc["apiVersion"].startswith("keda.sh/"):
@@ -559,7 +629,7 @@ def test_k8s_manifests_validate_against_the_kubernetes_schemas(manifests, versio
         checked.append(doc["kind"])
     assert sorted(checked) == sorted(["Namespace", "Service", "StatefulSet",
         "PersistentVolumeClaim", "Deployment", "Service", "Deployment", "NetworkPolicy",
-        "Secret"])  # fmt: skip
+        "Secret", "Secret", "Secret"])  # fmt: skip
 
 
 def test_k8s_validation_is_strict(manifests):
@@ -609,6 +679,26 @@ def test_keda_scaledobject_validates(manifests):
     assert list(jsonschema.Draft202012Validator(schema).iter_errors(bad))
 
 
+def test_keda_triggerauthentication_validates(manifests):
+    """The TriggerAuthentication (a CRD too) against KEDA's own model of it, made by the same
+    deploy/schemas/keda_schema.py; the schema is strict (a misspelt field, a missing key fail)."""
+    import jsonschema
+
+    ta = by_kind(manifests, "TriggerAuthentication")
+    schema = json.loads(KEDA_AUTH_SCHEMA.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)
+    v = jsonschema.Draft202012Validator(schema)
+    assert not list(v.iter_errors(ta)), [f"{list(e.path)}: {e.message}" for e in v.iter_errors(ta)]
+    meta = k8s_type_validator("io.k8s.apimachinery.pkg.apis.meta.v1.ObjectMeta")
+    assert not list(meta.iter_errors(ta["metadata"]))
+    bad = copy.deepcopy(ta)
+    bad["spec"]["secretTargetRefs"] = bad["spec"].pop("secretTargetRef")
+    assert list(v.iter_errors(bad))
+    bad = copy.deepcopy(ta)
+    del bad["spec"]["secretTargetRef"][0]["key"]
+    assert list(v.iter_errors(bad))
+
+
 def test_keda_scales_the_workers_on_the_queue_depth(manifests):
     so = by_kind(manifests, "ScaledObject")
     spec = so["spec"]
@@ -622,6 +712,19 @@ def test_keda_scales_the_workers_on_the_queue_depth(manifests):
     assert trigger["metricType"] in ("AverageValue", "Value")
     md = trigger["metadata"]
     assert md["format"] == "prometheus" and md["valueLocation"] == "rayfarm_queue_depth"
+    # /metrics needs a token: KEDA sends one as a bearer token (its metrics-api scaler reads
+    # authMode from the trigger and the parameter `token` from the TriggerAuthentication)
+    assert md["authMode"] == "bearer"
+    ta = by_kind(manifests, "TriggerAuthentication")
+    assert trigger["authenticationRef"] == {"name": ta["metadata"]["name"]}
+    (ref,) = ta["spec"]["secretTargetRef"]
+    assert ref["parameter"] == "token"
+    secret = example_secrets()[ref["name"]]
+    assert set(secret["stringData"]) == {ref["key"]}
+    assert ta["metadata"]["namespace"] == so["metadata"]["namespace"]
+    for doc in manifests:  # KEDA's Secret is KEDA's: no pod of the farm mounts it
+        for c in containers(doc):
+            assert ref["name"] not in {name for name, _ in secret_refs(c)}, doc["metadata"]["name"]
     assert float(md["targetValue"]) > 0 and float(md["activationTargetValue"]) == 0
     # the URL is the API Service's, by the name KEDA (in its own namespace) resolves
     api_svc = by_kind(manifests, "Service", "rayfarm-api")
@@ -664,6 +767,17 @@ def test_k8s_redis(manifests):
     assert "requirepass" in script and "$REDIS_PASSWORD" in script
     assert env_of(c)["REDIS_PASSWORD"]["valueFrom"]["secretKeyRef"] == {
         "name": "rayfarm-redis", "key": "password"}  # fmt: skip
+    # the workers' ACL user: worker.keys.WORKER_ACL exactly, its password from the Secret, both
+    # passwords gone from the environment before Redis starts
+    (text,) = c["args"]
+    assert text.count("printf 'user ") == 1 and WORKER_USER_LINE in text
+    line = text[text.index(WORKER_USER_LINE) :].split(">>")[0]
+    assert '"$RAYFARM_WORKER_PASSWORD"' in line
+    assert env_of(c)["RAYFARM_WORKER_PASSWORD"]["valueFrom"]["secretKeyRef"] == {
+        "name": "rayfarm-redis", "key": "worker-password"}  # fmt: skip
+    assert "unset REDIS_PASSWORD RAYFARM_WORKER_PASSWORD\n" in text
+    assert text.index("unset") < text.index("exec redis-server")
+    assert secret_refs(c) <= {(n, k) for n, s in example_secrets().items() for k in s["stringData"]}
     assert c["image"].startswith("redis:7.") and c["image"].split(":")[1] != "latest"
 
 
@@ -671,29 +785,53 @@ def env_of(c: dict) -> dict[str, dict]:
     return {e["name"]: e for e in c.get("env", [])}
 
 
-def test_k8s_redis_url_and_password(manifests):
-    """Every container that talks to Redis gets REDIS_URL with the password from the Secret,
-    defined after REDIS_PASSWORD (Kubernetes expands $(VAR) only from earlier entries), to the
-    Redis Service's name and port."""
+def test_k8s_redis_urls_and_passwords(manifests):
+    """The API talks to Redis as the default user, the workers as their ACL user, each with its
+    password from the Secret, defined before REDIS_URL (Kubernetes expands $(VAR) only from
+    earlier entries), to the Redis Service's name and port."""
     svc = by_kind(manifests, "Service", "rayfarm-redis")
-    secret = yaml.safe_load((K8S / "secret.example.yaml").read_text())
-    seen = 0
+    port = svc["spec"]["ports"][0]["port"]
+    host = f"{svc['metadata']['name']}:{port}"
+    secrets = example_secrets()
+    want = {
+        "rayfarm-api": ("REDIS_PASSWORD", "password", f"redis://:$(REDIS_PASSWORD)@{host}/0"),
+        "rayfarm-worker": ("RAYFARM_WORKER_PASSWORD", "worker-password",
+                           f"redis://{WORKER_USER}:$(RAYFARM_WORKER_PASSWORD)@{host}/0"),
+    }  # fmt: skip
+    seen = set()
     for doc in manifests:
         for c in containers(doc):
             names = [e["name"] for e in c.get("env", [])]
             if "REDIS_URL" not in names:
                 continue
-            seen += 1
-            assert names.index("REDIS_PASSWORD") < names.index("REDIS_URL")
+            name = doc["metadata"]["name"]
+            seen.add(name)
+            var, key, url = want[name]
+            assert names.index(var) < names.index("REDIS_URL"), name
             env = env_of(c)
-            ref = env["REDIS_PASSWORD"]["valueFrom"]["secretKeyRef"]
-            assert ref["name"] == secret["metadata"]["name"] and ref["key"] in secret["stringData"]
-            port = svc["spec"]["ports"][0]["port"]
-            want = f"redis://:$(REDIS_PASSWORD)@{svc['metadata']['name']}:{port}/0"
-            assert env["REDIS_URL"]["value"] == want
-    assert seen == 2  # the API and the workers
+            ref = env[var]["valueFrom"]["secretKeyRef"]
+            assert ref == {"name": "rayfarm-redis", "key": key}, name
+            assert key in secrets[ref["name"]]["stringData"]
+            assert env["REDIS_URL"]["value"] == url, name
+    assert seen == set(want)
     kz = yaml.safe_load((K8S / "kustomization.yaml").read_text())
     assert "secret.example.yaml" not in kz["resources"], "no password in the repository"
+
+
+def test_k8s_workers_see_only_their_own_password(manifests):
+    """A worker pod gets one secret value: its ACL user's password. Not the default user's
+    password, not the admin token, not KEDA's token (no env, envFrom or volume brings them)."""
+    dep = by_kind(manifests, "Deployment", "rayfarm-worker")
+    for c in containers(dep):
+        assert secret_refs(c) == {("rayfarm-redis", "worker-password")}
+        assert "envFrom" not in c
+        env = env_of(c)
+        assert "REDIS_PASSWORD" not in env and "RAYFARM_ADMIN_TOKEN" not in env
+        assert not [k for k in env if "TOKEN" in k]
+        assert "$(REDIS_PASSWORD)" not in json.dumps(c)
+    for vol in pod_spec(dep).get("volumes", []):
+        assert not {"secret", "projected"} & set(vol), vol["name"]
+    assert pod_spec(dep).get("automountServiceAccountToken") in (None, False)
 
 
 def test_k8s_worker(manifests):
@@ -737,6 +875,15 @@ def test_k8s_api(manifests):
     by_kind(manifests, "PersistentVolumeClaim", claim)
     assert env_of(c)["RAYFARM_DATA"]["value"] == "/var/lib/rayfarm"
     assert svc["spec"]["ports"][0]["targetPort"] in {p["name"] for p in c["ports"]}
+    # the admin token from its own Secret, which only the API reads
+    ref = env_of(c)["RAYFARM_ADMIN_TOKEN"]["valueFrom"]["secretKeyRef"]
+    assert ref == {"name": "rayfarm-api", "key": "admin-token"}
+    assert "admin-token" in example_secrets()["rayfarm-api"]["stringData"]
+    assert secret_refs(c) == {("rayfarm-redis", "password"), ("rayfarm-api", "admin-token")}
+    for doc in manifests:
+        if doc["metadata"]["name"] != "rayfarm-api":
+            for other in containers(doc):
+                assert "rayfarm-api" not in {n for n, _ in secret_refs(other)}
 
 
 def test_k8s_wiring_and_hardening(manifests):
@@ -779,6 +926,134 @@ def test_k8s_wiring_and_hardening(manifests):
             allowed.add(d["metadata"]["name"])
     assert allowed == {"rayfarm-api", "rayfarm-worker"}
     assert by_kind(manifests, "Namespace")["metadata"]["name"] == K8S_NAMESPACE
+
+
+# == the Redis start-up scripts, run ==============================================================
+def redis_startup(where: str, compose: dict, manifests: list[dict], tmp: Path):
+    """The shell script that starts Redis in docker-compose.yml or deploy/k8s/redis.yaml, the
+    environment and secret files it reads, and the URLs the API and the workers get, all for a
+    run on this machine: /run/secrets, /tmp and /data moved into `tmp`."""
+    secrets_dir = tmp / "secrets"
+    secrets_dir.mkdir()
+    if where == "compose":
+        svc = compose["services"]["redis"]
+        assert svc["command"][:2] == ["sh", "-c"]
+        script, env = svc["command"][2], {}
+        for name in svc["secrets"]:  # each file holds the .env variable the secret names
+            var = compose["secrets"][name]["environment"]
+            (secrets_dir / name).write_text(COMPOSE_ENV[var])
+        passwords = COMPOSE_ENV["REDIS_PASSWORD"], COMPOSE_ENV["RAYFARM_WORKER_PASSWORD"]
+        urls = {s: compose["services"][s]["environment"]["REDIS_URL"] for s in ("api", "worker")}
+    else:
+        (c,) = containers(by_kind(manifests, "StatefulSet", "rayfarm-redis"))
+        assert c["command"] == ["sh", "-c"]
+        (script,) = c["args"]
+        passwords = "k8s-default-0123", "k8s-worker-4567"
+        values = dict(zip(("REDIS_PASSWORD", "RAYFARM_WORKER_PASSWORD"), passwords, strict=True))
+        env = {e["name"]: values[e["name"]] for e in c["env"]}
+        urls = {}
+        for name in ("rayfarm-api", "rayfarm-worker"):
+            (pc,) = containers(by_kind(manifests, "Deployment", name))
+            url = env_of(pc)["REDIS_URL"]["value"]
+            expanded = re.sub(r"\$\((\w+)\)", lambda m: values[m[1]], url)  # as Kubernetes does
+            urls[name.removeprefix("rayfarm-")] = expanded
+    moved = {"/run/secrets/": f"{secrets_dir}/", "/tmp/": f"{tmp}/", "--dir /data": f"--dir {tmp}"}
+    script = re.sub("|".join(map(re.escape, moved)), lambda m: moved[m[0]], script)
+    return script, env, passwords, urls
+
+
+@pytest.mark.parametrize("where", ["compose", "k8s"])
+def test_redis_startup_script_makes_the_worker_user(where, compose, manifests, tmp_path):
+    """The start-up script itself, run by sh with fake secrets, then the redis-server it execs
+    on the config file it wrote (a validator cannot tell a config file Redis refuses): the
+    default user is the API's, the workers' user logs in with the URL the workers get, may do
+    the tile protocol's work on rf:* and may neither flush the farm nor read the API's tokens;
+    no password on Redis's command line or in its environment."""
+    from worker.queue import Queue
+    from worker.redis_server import die_with_parent, find_redis_server, free_port
+
+    script, env, (password, worker_password), urls = redis_startup(
+        where, compose, manifests, tmp_path
+    )
+    port = free_port()
+    start = f"exec redis-server {tmp_path}/redis-auth.conf"
+    assert script.count(start) == 1
+    script = script.replace(start, f"exec {shlex.quote(find_redis_server())} "
+                            f"{tmp_path}/redis-auth.conf --port {port} --bind 127.0.0.1 "
+                            f"--logfile {tmp_path}/redis.log")  # fmt: skip
+    base = {k: v for k, v in os.environ.items() if k in ("PATH", "LANG")}
+    proc = subprocess.Popen(["sh", "-c", script], env={**base, **env}, cwd=tmp_path,
+                            preexec_fn=die_with_parent())  # fmt: skip
+    clients = []
+
+    def local(url: str) -> str:  # the URL as given, to this machine's server
+        return re.sub(r"@[^/@]+/", f"@127.0.0.1:{port}/", url)
+
+    def connect(url: str) -> redis.Redis:
+        clients.append(redis.Redis.from_url(local(url), socket_timeout=5))
+        return clients[-1]
+
+    try:
+        admin = connect(urls["api"])
+        for _ in range(500):  # the start-up, not a timing: at most 10 s
+            assert proc.poll() is None, (tmp_path / "redis.log").read_text(errors="replace")
+            try:
+                admin.ping()
+                break
+            except redis.ConnectionError:
+                time.sleep(0.02)
+        conf = tmp_path / "redis-auth.conf"
+        assert conf.stat().st_mode & 0o777 == 0o600
+        user_line = f'user {WORKER_USER} reset on ">{worker_password}" {WORKER_ACL}\n'
+        assert conf.read_text() == f'requirepass "{password}"\n' + user_line
+        for what in ("cmdline", "environ"):
+            raw = Path(f"/proc/{proc.pid}/{what}").read_bytes()
+            assert password.encode() not in raw and worker_password.encode() not in raw, what
+            assert b"redis-server" in raw or what == "environ"
+        assert admin.acl_whoami() == "default" and admin.hget("rfauth:tokens", "x") is None
+
+        worker = connect(urls["worker"])  # (ACL WHOAMI is one of the commands it may not run)
+        assert worker.ping() and f"user {WORKER_USER} on " in admin.acl_list()[1]
+        assert worker.xadd("rf:x", {"tile": "1"}) and worker.xlen("rf:x") == 1
+        for forbidden in (lambda: worker.flushall(), lambda: worker.get("rfauth:tokens"),
+                          lambda: worker.hgetall("rfauth:tokens"), lambda: worker.keys("*"),
+                          lambda: worker.config_get("requirepass")):  # fmt: skip
+            with pytest.raises(redis.exceptions.NoPermissionError):
+                forbidden()
+        with pytest.raises(redis.exceptions.AuthenticationError):
+            connect(urls["worker"].replace(worker_password, "wrong")).ping()
+        # the workers' health check (deploy/healthcheck.py) runs as that user too
+        Queue(admin).heartbeat(f"{socket.gethostname()}-4242", {"current": ""}, ttl_s=30)
+        rc, out = healthcheck("worker", "--ready", url=local(urls["worker"]))
+        assert rc == 0 and "alive" in out, out
+    finally:
+        for client in clients:
+            client.close()
+        proc.terminate()
+        proc.wait(10)
+
+
+@pytest.mark.parametrize("where", ["compose", "k8s"])
+def test_redis_startup_script_refuses_an_empty_password(where, compose, manifests, tmp_path):
+    """An empty (or unreadable) secret stops the script with a message naming it, instead of a
+    Redis with `requirepass ""` (no password at all) or a workers' user with an empty one."""
+    for n, blank in enumerate(("default", "worker")):
+        tmp = tmp_path / blank
+        tmp.mkdir()
+        script, env, _, _ = redis_startup(where, compose, manifests, tmp)
+        if where == "compose":
+            name = {"default": "redis_password", "worker": "redis_worker_password"}[blank]
+            (tmp / "secrets" / name).write_text("")
+            said = f"the secret {name} is empty"
+        else:
+            var = ("REDIS_PASSWORD", "RAYFARM_WORKER_PASSWORD")[n]
+            env[var] = ""
+            said = f"key {('password', 'worker-password')[n]} is empty"
+        script = script.replace(f"exec redis-server {tmp}/redis-auth.conf", "exec true")
+        res = subprocess.run(["sh", "-c", script], env={"PATH": os.environ["PATH"], **env},
+                             capture_output=True, text=True, timeout=30)  # fmt: skip
+        assert res.returncode == 1 and said in res.stderr, (blank, res.stderr)
+        assert not (tmp / "redis-auth.conf").exists(), blank  # checked before anything is written
 
 
 # == deploy/healthcheck.py =======================================================================
