@@ -44,7 +44,9 @@ def add_commands(sub) -> None:
     serve.add_argument("--host", default="127.0.0.1")
 
     w = sub.add_parser("worker", help="one worker against REDIS_URL")
-    w.add_argument("--name", help="consumer name (default host-pid)")
+    w.add_argument("--name", help="consumer name (default host-pid; NAME-1..NAME-N with --procs)")
+    w.add_argument("--procs", type=int, default=1, help="tiles rendered at once, on threads "
+                   "sharing one built scene (one World per host; default 1)")  # fmt: skip
     w.add_argument(
         "--lease-ms", type=int, default=int(os.environ.get("RAYFARM_LEASE_MS", LEASE_MS))
     )
@@ -73,7 +75,7 @@ def redis_url() -> str:
 
 # -- worker -------------------------------------------------------------------------------------
 def cmd_worker(args) -> int:
-    from worker.loop import Worker, WorkerConfig
+    from worker.loop import WorkerConfig, run_workers
     from worker.queue import Queue
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -81,9 +83,10 @@ def cmd_worker(args) -> int:
                        max_deliveries=args.max_deliveries, name=args.name)  # fmt: skip
     # no command a worker sends blocks server-side, so a lease's worth of silence means a cut link
     timeout = max(5.0, 2 * args.lease_ms / 1000)
-    worker = Worker(Queue.from_url(redis_url(), socket_timeout=timeout), cfg)
-    worker.install_signal_handlers()
-    worker.run()
+    if args.procs < 1:
+        print(f"rayfarm worker: --procs must be at least 1, not {args.procs}", file=sys.stderr)
+        return 2
+    run_workers(Queue.from_url(redis_url(), socket_timeout=timeout), cfg, args.procs)
     return 0
 
 

@@ -17,7 +17,7 @@ import signal
 import socket
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import redis
 
@@ -81,12 +81,17 @@ class WorkerConfig:
 
 
 class Worker:
-    def __init__(self, queue: Queue, config: WorkerConfig | None = None):
+    """One consumer of the tile streams. `scenes`: a SceneCache shared with the process's other
+    workers (`run_workers`), which then closes it; by default the worker's own."""
+
+    def __init__(self, queue: Queue, config: WorkerConfig | None = None,
+                 scenes: SceneCache | None = None):  # fmt: skip
         self.q = queue
         self.cfg = config or WorkerConfig()
         self.host = socket.gethostname()
         self.id = self.cfg.name or f"{self.host}-{os.getpid()}"
-        self.scenes = SceneCache(queue)
+        self._own_scenes = scenes is None
+        self.scenes = scenes if scenes is not None else SceneCache(queue)
         self.current: Tile | None = None
         self.tiles_done = 0
         self.tiles_aborted = 0  # tiles dropped mid-render: their job was cancelled or re-run
@@ -145,7 +150,8 @@ class Worker:
             self._stop.set()
             if beat.ident:
                 beat.join(timeout=10)  # no heartbeat may land after we say we are gone
-            self.scenes.close()
+            if self._own_scenes:
+                self.scenes.close()
             try:
                 self.q.worker_gone(self.id, {"tiles_done": self.tiles_done, "rays": self.rays,
                                              "busy_s": repr(self.busy_s)})  # fmt: skip
@@ -260,6 +266,40 @@ class Worker:
                             type(exc).__name__, exc)  # fmt: skip
             except Exception:
                 log.warning("heartbeat failed", exc_info=True)
+
+
+def run_workers(queue: Queue, config: WorkerConfig, n: int) -> list[Worker]:
+    """`rayfarm worker --procs N`: n workers in this process, each a consumer of its own
+    (`NAME-1` ... `NAME-n`) on a thread of its own, sharing one SceneCache, so a host holds one
+    World of a scene however many tiles it renders at once (the kernel and numpy's big array
+    passes release the GIL; docs/benchmarks.md measures this against n processes). SIGTERM or
+    SIGINT stops them all after their current tiles. Returns when all have stopped."""
+    if n == 1:
+        workers = [Worker(queue, config)]
+    else:
+        base = config.name or f"{socket.gethostname()}-{os.getpid()}"
+        scenes = SceneCache(queue)
+        workers = [Worker(queue, replace(config, name=f"{base}-{k}"), scenes)
+                   for k in range(1, n + 1)]  # fmt: skip
+
+    def stop(*_args) -> None:
+        for w in workers:
+            w.stop()
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    threads = [threading.Thread(target=w.run, name=w.id) for w in workers[1:]]
+    for t in threads:
+        t.start()
+    try:
+        workers[0].run()
+    finally:
+        stop()
+        for t in threads:
+            t.join()
+        if n > 1:
+            workers[0].scenes.close()
+    return workers
 
 
 def _fault_hook(tile: Tile) -> None:

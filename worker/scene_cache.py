@@ -1,4 +1,5 @@
-"""Built scenes, per worker process: each job's World (its Embree BVH) is built once.
+"""Built scenes, per worker process: each job's World (its Embree BVH) is built once, and shared
+by the process's render threads (`rayfarm worker --procs N`): one World per scene per host.
 
 The uploaded files a scene needs are written under the cache's own temp folder while it is
 cached: an evicted scene's files go with it, and close() (the worker's exit) removes the folder,
@@ -7,10 +8,13 @@ so a worker never keeps more than `capacity` scenes' files on disk."""
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import re
 import shutil
 import tempfile
+import threading
+import time
 from collections import OrderedDict
 from pathlib import Path, PurePosixPath
 
@@ -18,6 +22,8 @@ from tracer.loading import load_scene
 from tracer.world import World
 
 from .queue import Queue
+
+log = logging.getLogger("rayfarm.worker")
 
 
 def write_assets(folder: Path, assets: dict[str, bytes]) -> None:
@@ -32,7 +38,8 @@ def write_assets(folder: Path, assets: dict[str, bytes]) -> None:
 
 
 class SceneCache:
-    """Least-recently-used Worlds by scene hash (a few: each holds a BVH)."""
+    """Least-recently-used Worlds by scene hash (a few: each holds a BVH). Thread-safe: threads
+    that ask for the same scene at once wait for one build."""
 
     def __init__(self, queue: Queue, capacity: int = 2, root: Path | None = None):
         self.queue = queue
@@ -40,12 +47,39 @@ class SceneCache:
         self.root = Path(root or tempfile.mkdtemp(prefix="rayfarm-scenes-"))
         self._worlds: OrderedDict[str, World] = OrderedDict()
         self.builds = 0  # how many Worlds this process built (tests check it)
+        self._lock = threading.Lock()  # the dict
+        self._building: dict[str, threading.Lock] = {}  # one build of a scene at a time
 
     def get(self, scene_hash: str) -> World:
+        with self._lock:
+            world = self._cached(scene_hash)
+            if world is not None:
+                return world
+            building = self._building.setdefault(scene_hash, threading.Lock())
+        with building:  # a second thread for the same scene waits here, then finds it built
+            with self._lock:
+                world = self._cached(scene_hash)
+            if world is not None:
+                return world
+            start = time.perf_counter()
+            world = self._build(scene_hash)
+            log.info("scene %s built in %.2f s", scene_hash[:12], time.perf_counter() - start)
+            with self._lock:
+                self._building.pop(scene_hash, None)
+                self.builds += 1
+                self._worlds[scene_hash] = world
+                while len(self._worlds) > self.capacity:
+                    old, _ = self._worlds.popitem(last=False)  # a thread may still render it
+                    shutil.rmtree(self._folder(old), ignore_errors=True)
+            return world
+
+    def _cached(self, scene_hash: str) -> World | None:
         world = self._worlds.get(scene_hash)
         if world is not None:
             self._worlds.move_to_end(scene_hash)
-            return world
+        return world
+
+    def _build(self, scene_hash: str) -> World:
         doc, assets = self.queue.get_scene(scene_hash)
         folder = self._folder(scene_hash)
         folder.mkdir(parents=True, exist_ok=True)
@@ -55,11 +89,6 @@ class SceneCache:
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise
-        self.builds += 1
-        self._worlds[scene_hash] = world
-        while len(self._worlds) > self.capacity:
-            old, _ = self._worlds.popitem(last=False)
-            shutil.rmtree(self._folder(old), ignore_errors=True)
         return world
 
     def public(self, text: str) -> str:
@@ -73,5 +102,6 @@ class SceneCache:
 
     def close(self) -> None:
         """Forget every scene and remove the cache's folder."""
-        self._worlds.clear()
+        with self._lock:
+            self._worlds.clear()
         shutil.rmtree(self.root, ignore_errors=True)
