@@ -2,23 +2,36 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+# Two stamps: what running needs (the package), and that plus the test tools (the dev extra).
+# A dev install satisfies run too; a run-only install does not satisfy test.
+RUN_STAMP := $(VENV)/.installed-run
+STAMP := $(VENV)/.installed-dev
+DEPS := pyproject.toml setup.py tracer/native/kernel.c
 OUT ?= out
 
 .PHONY: run test lint browser bench clean fuzz
 
 # pip install -e also compiles the hits stage (setup.py: tracer/native/kernel.c -> _kernel.so, in
 # place; it fails naming the fix where there is no C compiler), so a kernel.c edit reinstalls.
-$(STAMP): pyproject.toml setup.py tracer/native/kernel.c
+# pip shows what it installs (no --quiet: a first install takes minutes, it should not look hung).
+$(RUN_STAMP): $(DEPS)
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
-	touch $(STAMP)
+	@echo "installing rayfarm and what it needs to run into $(VENV) (no test tools)..."
+	$(BIN)/python -m pip install -e .
+	touch $(RUN_STAMP)
+
+$(STAMP): $(DEPS)
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	@echo "installing rayfarm with its test tools (the dev extra) into $(VENV)..."
+	$(BIN)/python -m pip install -e '.[dev]'
+	touch $(STAMP) $(RUN_STAMP)
 
 # The farm on this machine (embedded Redis, API + dashboard, one worker per core); submits the
 # demo scene through the API, downloads the image, keeps serving until Ctrl-C.
 # `make run RUN_FLAGS=--exit-when-done` stops once the job is done (for scripts).
-run: $(STAMP)
+run: $(RUN_STAMP)
 	@mkdir -p $(OUT)
 	$(BIN)/rayfarm up --data $(OUT)/farm --submit scenes/demo.json -o $(OUT)/demo.png $(RUN_FLAGS)
 

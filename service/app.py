@@ -17,6 +17,7 @@ import anyio
 import anyio.to_thread
 import redis
 from fastapi import Depends, FastAPI
+from fastapi_offline import FastAPIOffline
 from pydantic import SecretStr
 from redis.backoff import ExponentialWithJitterBackoff
 from redis.retry import Retry
@@ -108,7 +109,9 @@ async def _register_admin(tokens: TokenStore, token: SecretStr) -> None:
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """The API; `settings` default to the environment's (`get_settings()`)."""
-    app = FastAPI(
+    # /docs and /redoc from the package's own copies of Swagger UI and ReDoc (served under
+    # /static-offline-docs), not from a CDN: they work where the farm has no internet
+    app = FastAPIOffline(
         title="rayfarm",
         summary="A render farm for the rayfarm ray tracer",
         version="1",

@@ -13,7 +13,9 @@ from pathlib import Path
 
 from worker.queue import HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES
 
+from .ports import bind_error, busy_port_message
 from .remote import (
+    IMAGE_FORMATS,
     TOKEN_FILE_NAME,
     add_client_options,
     add_token_command,
@@ -99,18 +101,26 @@ def _server(host: str, port: int, admin_token: str | None = None):
     from service.settings import get_settings
     from service.timeouts import server_options
 
+    class Server(uvicorn.Server):
+        async def shutdown(self, sockets=None) -> None:
+            broker = getattr(app.state, "broker", None)
+            if broker is not None:  # open event streams end now (service/streams.py)
+                broker.close()
+            await super().shutdown(sockets)
+
     settings = get_settings()
     if admin_token is not None:  # rayfarm up's admin.token
         settings = settings.model_copy(update={"admin_token": SecretStr(admin_token)})
+    app = create_app(settings)
     config = uvicorn.Config(
-        create_app(settings),
+        app,
         host=host,
         port=port,
         log_level="warning",
         timeout_graceful_shutdown=2,
         **server_options(settings.header_timeout_s),  # slow clients: service/timeouts.py
     )  # open SSE streams must not hold Ctrl-C
-    return uvicorn.Server(config)
+    return Server(config)
 
 
 def cmd_serve(args) -> int:
@@ -128,6 +138,13 @@ def cmd_up(args) -> int:
     from .tokens import new_token
 
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(message)s")
+    if args.output and Path(args.output).suffix.lower() not in IMAGE_FORMATS:
+        print(f"rayfarm up: -o must end in .png or .exr: {args.output}", file=sys.stderr)
+        return 2
+    busy = bind_error(args.host, args.port)  # before anything starts: nothing to stop
+    if busy is not None:
+        print(f"rayfarm up: {busy_port_message(args.host, args.port, busy)}", file=sys.stderr)
+        return 1
     data = Path(args.data).absolute()
     data.mkdir(parents=True, exist_ok=True)
     redis_srv = None
@@ -155,7 +172,13 @@ def cmd_up(args) -> int:
         farm.start()
         api.start()
         base = f"http://{args.host}:{args.port}"
-        _wait_healthy(base, timeout=30)
+        if not _wait_healthy(base, api, timeout=30):
+            busy = bind_error(args.host, args.port)  # taken since the check, or another error
+            why = (busy_port_message(args.host, args.port, busy) if busy else
+                   "no answer on /healthz in 30 s" if api.is_alive() else "see above")  # fmt: skip
+            print(f"rayfarm up: the API did not start on {args.host}:{args.port}: {why}",
+                  file=sys.stderr)  # fmt: skip
+            return 1
         where = "REDIS_URL"
         if redis_srv is not None:
             where = f"Redis {redis_srv.address} (data in {data / 'redis'})"
@@ -205,18 +228,20 @@ def _interrupt(*_args) -> None:
     raise KeyboardInterrupt
 
 
-def _wait_healthy(base: str, timeout: float) -> None:
+def _wait_healthy(base: str, api: threading.Thread, timeout: float) -> bool:
+    """Whether our API (its thread still running: uvicorn's ends when it cannot bind) answered
+    /healthz 200 within `timeout` seconds."""
     import httpx
 
     end = time.monotonic() + timeout
-    while time.monotonic() < end:
+    while time.monotonic() < end and api.is_alive():
         try:
             if httpx.get(f"{base}/api/v1/healthz", timeout=2).status_code == 200:
-                return
+                return api.is_alive()
         except httpx.HTTPError:
             pass
         time.sleep(0.1)
-    raise RuntimeError(f"the API at {base} did not become healthy in {timeout:.0f} s")
+    return False
 
 
 def cmd_bench(args) -> int:
@@ -262,7 +287,18 @@ def main(argv: list[str] | None = None) -> int:
     add_commands(sub)
     args = parser.parse_args(argv)
     local = {"render": cmd_render, "convert": cmd_convert}
-    return (local.get(args.command) or COMMANDS[args.command])(args)
+    main_pid = os.getpid()
+
+    def on_sigint(_sig, _frame) -> None:
+        if os.getpid() == main_pid:  # not in render's forked pool: the parent stops it
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    try:
+        return (local.get(args.command) or COMMANDS[args.command])(args)
+    except KeyboardInterrupt:  # Ctrl-C: one line, no traceback (submit says what goes on)
+        print(f"rayfarm {args.command}: interrupted", file=sys.stderr, flush=True)
+        return 130
 
 
 if __name__ == "__main__":

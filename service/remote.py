@@ -21,6 +21,7 @@ from worker.queue import FINISHED
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 DEFAULT_TOKEN_FILE = Path("rayfarm-data") / "admin.token"
 TOKEN_FILE_NAME = "admin.token"
+IMAGE_FORMATS = {".png": "png", ".exr": "exr"}  # -o's suffix: the image route's ?format=
 
 
 def add_client_options(parser) -> None:
@@ -143,6 +144,10 @@ def submit(
 ) -> int:
     """Upload a scene; optionally wait with a progress bar and download the image."""
     path = Path(scene)
+    if output is not None and output.suffix.lower() not in IMAGE_FORMATS:
+        print(f"rayfarm: the image must end in .png or .exr, not {output.name!r} (nothing was "
+              "uploaded)", file=sys.stderr)  # fmt: skip
+        return 2
     try:
         kind, assets = scene_files(path)
         body = path.read_bytes()
@@ -163,13 +168,17 @@ def submit(
                   flush=True)  # fmt: skip
             if not (wait or output):
                 return 0
-            job = _wait(farm, job)
+            try:
+                job = _wait(farm, job)
+            except KeyboardInterrupt:
+                print(interrupted_message(job["id"], farm.server), file=sys.stderr, flush=True)
+                return 130
             if job is None or job["status"] != "done":
                 status = "gone" if job is None else f"{job['status']}: {job.get('error') or ''}"
                 print(f"job {job['id'] if job else ''} {status}", file=sys.stderr)
                 return 1
             if output:
-                fmt = "exr" if output.suffix.lower() == ".exr" else "png"
+                fmt = IMAGE_FORMATS[output.suffix.lower()]
                 img = farm.http.get(f"/jobs/{job['id']}/image", params={"format": fmt})
                 if img.status_code != 200:
                     return refused(f"downloading job {job['id']}'s image", img)
@@ -181,10 +190,19 @@ def submit(
     return 0
 
 
+def interrupted_message(job: str, server: str) -> str:
+    """What Ctrl-C of `submit --wait` leaves: the job renders on, and how to cancel it."""
+    return (f"rayfarm submit: stopped waiting; job {job} keeps rendering on the farm "
+            f"({server}/). Cancel it with: rayfarm jobs cancel {job}  (or POST "
+            f"{server}/api/v1/jobs/{job}/cancel)")  # fmt: skip
+
+
 def _wait(farm: Remote, job: dict) -> dict | None:
-    """The job once finished, following it with a progress bar; None if it went away."""
+    """The job once finished, following it with a progress bar; None if it went away. Says
+    so, once, while the job waits in the queue for a worker."""
     from tqdm import tqdm
 
+    said_queued = False
     with tqdm(total=job["tiles_total"], unit="tile", desc=job["id"], mininterval=0.5) as bar:
         while True:
             r = farm.http.get(f"/jobs/{job['id']}", timeout=30)
@@ -192,6 +210,10 @@ def _wait(farm: Remote, job: dict) -> dict | None:
                 print(explain(r), file=sys.stderr)
                 return None
             job = r.json()
+            if job["status"] == "queued" and not said_queued:
+                bar.write(f"job {job['id']} is queued, waiting for a worker (no tile rendered "
+                          "yet)", file=sys.stderr)  # fmt: skip
+                said_queued = True
             bar.update(job["tiles_done"] - bar.n)
             if job["status"] in FINISHED:
                 return job

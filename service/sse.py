@@ -5,7 +5,8 @@ right after the last event it saw, across API restarts. A stream reads its backl
 short non-blocking XREADs in worker threads (their own capacity limiter, so open streams never
 starve the request thread pool), then waits for new events on the process's one blocking reader
 (service/streams.py): open streams hold no Redis connection while they wait. A comment line
-keeps idle connections open. A job's stream ends after its final status event.
+keeps idle connections open. A job's stream ends after its final status event, and every
+stream ends when the server shuts down (the broker closes its subscriptions).
 """
 
 from __future__ import annotations
@@ -66,6 +67,8 @@ async def _live(sub: Subscription, last: str, keepalive_s: float) -> AsyncIterat
     overflows (then the caller reads Redis again from its last id)."""
     after = _key(last)
     while await sub.wait(keepalive_s):
+        if sub.closed:
+            return
         events, overflowed = sub.take()
         for event_id, fields in events:
             if _key(event_id) > after:
@@ -114,6 +117,8 @@ async def job_events(
                 yield text
                 if kind == "status" and fields.get("status") in FINAL:
                     return
+            if sub.closed:
+                return
             if quiet:
                 yield ": keep-alive\n\n"
 
@@ -150,7 +155,8 @@ async def farm_events(
     keepalive_s: float = 15.0,
     owner: str | None = None,
 ) -> AsyncIterator[str]:
-    """Farm-wide events (job status changes) after last_id, or from now on. Never ends. With
+    """Farm-wide events (job status changes) after last_id, or from now on; ends only with the
+    server. With
     `owner`, only the events of that owner's jobs."""
     owners = _Owners(queue, owner, limiter)
     async with broker.subscribe(None) as sub:
@@ -172,5 +178,7 @@ async def farm_events(
                 last = event_id
                 for shown in await owners.shown([(event_id, fields)]):
                     yield format_event(*shown)[1]
+            if sub.closed:
+                return
             if quiet:
                 yield ": keep-alive\n\n"

@@ -13,6 +13,10 @@ of that registration; so every later event reaches the subscription, and everyth
 is in the backlog. Events a stream has already sent (ids up to its own last id) are skipped
 there. A subscription that falls far behind (a client that stops reading) is marked
 `overflowed`, its batches dropped, and its stream goes back to reading Redis from its last id.
+
+`close()` (the server is shutting down) ends every open stream: its subscription wakes up
+`closed` and its SSE stream returns, so the server stops at once instead of waiting out its
+graceful-shutdown timeout and cancelling the streams (with a traceback each).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ class Subscription:
     def __init__(self, job: str | None) -> None:
         self.job = job
         self.overflowed = False
+        self.closed = False  # the server is shutting down: the stream ends
         self._batches: deque[list[Event]] = deque()
         self._ready = anyio.Event()
 
@@ -51,6 +56,10 @@ class Subscription:
             self.overflowed = True
         else:
             self._batches.append(events)
+        self._ready.set()
+
+    def close(self) -> None:
+        self.closed = True
         self._ready.set()
 
     async def wait(self, timeout_s: float) -> bool:
@@ -81,11 +90,21 @@ class StreamBroker:
         self._cursors: dict[str | None, str] = {}
         self._limiter = anyio.CapacityLimiter(1)  # the broker's one thread, one connection
         self._wake = anyio.Event()
+        self.closed = False
+
+    def close(self) -> None:
+        """End every open stream, and refuse new ones (on the event loop: server shutdown)."""
+        self.closed = True
+        for subs in self._subs.values():
+            for sub in subs:
+                sub.close()
 
     @asynccontextmanager
     async def subscribe(self, job: str | None) -> AsyncIterator[Subscription]:
         """A subscription to the events after now of `job`'s stream (None: the farm's)."""
         sub = Subscription(job)
+        if self.closed:
+            sub.close()
         self._subs.setdefault(job, set()).add(sub)
         try:
             if job not in self._cursors:

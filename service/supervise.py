@@ -112,8 +112,10 @@ class Supervisor:
             self._shutdown()
 
     def _spawn(self, slot: _Slot) -> None:
+        # a process group of its own: a terminal's Ctrl-C reaches `rayfarm up` alone, which
+        # stops the workers in order (no worker dies mid-tile or is restarted while stopping)
         slot.proc = subprocess.Popen(self.worker_cmd, env=self.env, stdin=subprocess.DEVNULL,
-                                     preexec_fn=die_with_parent())  # fmt: skip
+                                     preexec_fn=die_with_parent(), process_group=0)  # fmt: skip
         slot.started = time.monotonic()
 
     def _check_worker(self, slot: _Slot) -> None:

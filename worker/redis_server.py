@@ -251,6 +251,7 @@ class RedisServer:
                 stdout=log,
                 stderr=log,
                 preexec_fn=die_with_parent() if sys.platform.startswith("linux") else None,
+                process_group=0,  # a terminal's Ctrl-C is for its parent, which stops it
             )
         deadline = time.monotonic() + timeout
         while True:

@@ -19,7 +19,8 @@ const WORDS = {
 
 const SINGULAR = { vertices: "vertex", indices: "index", status: "status" };
 
-/** "objects.1.material" → "object 2 › material"; "assets:meshes/a.obj" → "file “meshes/a.obj”" */
+/** "objects.1.material" → "objects.1 › material" (the API's 0-based index, as the CLI, rayfarm
+ * render and the scene file's own order count); "assets:meshes/a.obj" → "file “meshes/a.obj”" */
 export function place(loc) {
   if (!loc) return "";
   const parts = [];
@@ -28,7 +29,7 @@ export function place(loc) {
     const file = token.match(/^(?:assets|zip):(.+)$/);
     if (file) parts.push(`file “${file[1]}”`);
     else if (/^\d+$/.test(token) && prev && prev.plural) {
-      parts[parts.length - 1] = { text: `${prev.singular} ${Number(token) + 1}` };
+      parts[parts.length - 1] = { text: `${prev.token}.${token}`, path: true };
     } else if (prev && prev.keyed) {
       parts[parts.length - 1] = { text: `${prev.singular} “${token}”` };
     } else if (/^(query|path|form)$/.test(token) && !parts.length) {
@@ -37,13 +38,15 @@ export function place(loc) {
       const word = WORDS[token] || token.replace(/_/g, " ");
       const plural = /[^s]s$/.test(token) && !WORDS[token];
       const singular = SINGULAR[token] || word.replace(/s$/, "");
-      parts.push({ text: word, plural, keyed: token === "materials", singular });
+      parts.push({ text: word, plural, keyed: token === "materials", singular, token });
     }
   }
   return parts.map((p) => (typeof p === "string" ? p : p.text)).join(" › ");
 }
 
 const sentence = (s) => (s ? s[0].toUpperCase() + s.slice(1) : s);
+// a place that starts with a field path ("objects.1 › radius") keeps it as the API wrote it
+const heading = (s) => (/^\w+\.\d/.test(s) ? s : sentence(s));
 
 export function explain(err) {
   const body = err.body || {};
@@ -120,7 +123,7 @@ export class SubmitForm {
     if (!info) return;
     box.append(el("strong", {}, info.title));
     box.append(el("ul", {}, ...info.items.map((i) => el("li", {},
-      i.where ? el("span", { class: "where", title: i.loc }, `${sentence(i.where)}: `) : null,
+      i.where ? el("span", { class: "where", title: i.loc }, `${heading(i.where)}: `) : null,
       i.where ? i.msg : sentence(i.msg)))));
   }
 }

@@ -13,6 +13,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+from farm_harness import ROOT
 
 from scenes import feature_scene
 from tracer.imageio import read_image
@@ -25,6 +26,8 @@ RAYFARM = [sys.executable, "-m", "service.cli"]
 # up must start its own Redis; no token but the one up makes
 UNSET = ("REDIS_URL", "RAYFARM_TOKEN", "RAYFARM_TOKEN_FILE", "RAYFARM_ADMIN_TOKEN")
 ENV = {k: v for k, v in os.environ.items() if k not in UNSET}
+# this tree's code in the commands run in tmp_path (a relative PYTHONPATH would miss it)
+ENV["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
 
 
 def _scene(tmp_path: Path, doc: dict, name: str = "scene.json") -> Path:

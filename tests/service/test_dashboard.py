@@ -8,8 +8,11 @@ saying why, without playwright-python or Debian's Chromium (`make test` installs
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
+import subprocess
+import sys
 import time
 
 import httpx
@@ -24,13 +27,16 @@ from browser import (
     shot,
     write_scene,
 )
-from farm_harness import HEARTBEAT_S, ApiServer, Workers
+from farm_harness import HEARTBEAT_S, ROOT, ApiServer, Workers
 
 from scenes import feature_scene
 from service.settings import Settings
 from tracer.imageio import read_image
 from tracer.tiles import tile_grid
 from worker.queue import Queue
+
+CLI_ENV = {k: v for k, v in os.environ.items() if k not in ("RAYFARM_TOKEN", "RAYFARM_SERVER")}
+CLI_ENV["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])
 
 _missing = browser_missing()
 pytestmark = [
@@ -274,17 +280,26 @@ def test_a_killed_worker_is_shown_dead(page, api_server, workers, queue):
 
 def test_a_broken_scene_is_explained_next_to_the_form(page, api_server, api, tmp_path):
     """A scene the server rejects: the reason, in words, where it is, next to the form; nothing
-    is queued. Then a file that is not valid JSON. Then a good scene, dropped on the form, goes
-    in and the complaint is gone."""
+    is queued. The object is counted as the API, `rayfarm submit` and `rayfarm render` count it
+    (objects.1, 0-based: the dashboard said "Object 2"). Then a file that is not valid JSON.
+    Then a good scene, dropped on the form, goes in and the complaint is gone."""
     open_dashboard(page, api_server)
     bad = slow_scene(32, 24)
     bad["objects"][1]["material"] = "chrome"
-    page.set_input_files("#scene-file", str(write_scene(tmp_path, "bad.json", bad)))
+    bad_file = write_scene(tmp_path, "bad.json", bad)
+    body = api.post("/api/v1/jobs", files={"scene": ("bad.json", bad_file.read_bytes())}).json()
+    msg = "unknown material 'chrome' (known: floor, glass, mirror, red)"
+    assert body["errors"] == [{"loc": "objects.1.material", "msg": msg}]
+    cli = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(bad_file),
+                          "--server", api_server.url, "--token", api_server.token],
+                         capture_output=True, text=True, timeout=60, env=CLI_ENV)  # fmt: skip
+    assert cli.returncode == 1 and f"  objects.1.material: {msg}\n" in cli.stderr
+    page.set_input_files("#scene-file", str(bad_file))
     page.click("#submit-btn")
     errors = page.locator("#submit-errors")
     expect(errors).to_be_visible()
     expect(errors).to_contain_text("The scene was not accepted")
-    expect(errors).to_contain_text("Object 2 › material: unknown material 'chrome'")
+    expect(errors).to_contain_text(f"objects.1 › material: {msg}")
     shot(page, "submit-error", "#submit-card")
 
     page.set_input_files("#scene-file", str(write_scene(tmp_path, "notes.json", '{"camera": ]')))
