@@ -33,7 +33,10 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:workers             ZSET    worker id → last heartbeat (epoch ms)
     rf:worker:{id}         HASH    host, pid, started_at, current, tiles_done, rays, busy_s
     rf:worker:{id}:alive   STRING  "1" with a TTL of ALIVE_BEATS heartbeats: gone = dead
-    rf:stats               HASH    farm counters: tiles_done, dead_letters, tile_s:<bucket>
+    rf:stats               HASH    farm counters: tiles_done, rays, dead_letters, tile_s_sum,
+                                   tile_s:<bucket>; jobs_submitted, jobs_done, jobs_failed,
+                                   jobs_cancelled (each finish counted); job_s_sum and
+                                   job_s:<bucket> (done jobs' seconds from submission)
 
 The API's tokens and sessions are under `rfauth:` (service/tokens.py), outside the pattern
 `rf:*` that the workers' Redis ACL user may touch.

@@ -66,6 +66,8 @@ SCAN_COUNT = 1_000  # HSCAN/SSCAN's COUNT: per-job reads in bounded steps
 CREATE_BATCH = 10_000  # tiles queued per round trip by create_job
 SCENE_GRACE_MS = 60_000  # a scene no job uses expires this long after (a submit may reuse it)
 TILE_SECONDS_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
+# a done job's seconds from submission to done (rf:stats job_s:<le>, finish.lua)
+JOB_SECONDS_BUCKETS = (1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 600.0, 1800.0, 3600.0, 7200.0, 21600.0)
 
 
 class Status(StrEnum):
@@ -220,6 +222,7 @@ class Queue:
         p.sadd(k_scene_jobs(scene_hash), job)
         p.persist(k_scene(scene_hash))  # kept again if its last job was just deleted
         p.zadd(K_ACTIVE, {job: priority})
+        p.hincrby(K_STATS, "jobs_submitted", 1)
         p.xadd(k_events(job), {"type": "status", "status": "queued", "error": ""},
                maxlen=EVENTS_MAXLEN, approximate=True)  # fmt: skip
         p.xadd(K_EVENTS, {"type": "status", "job": job, "status": "queued"},
@@ -290,8 +293,9 @@ class Queue:
                 K_ACTIVE,
                 K_ASSEMBLE,
                 K_FINISHED,
+                K_STATS,
             ],
-            args=[job, status.value, repr(now_s()), error],
+            args=[job, status.value, repr(now_s()), error, *map(str, JOB_SECONDS_BUCKETS)],
         )
 
     def delete(self, job: str) -> bool:
@@ -545,6 +549,19 @@ class Queue:
         for j in jobs:
             p.xlen(k_tiles(j))
         return int(sum(p.execute())) if jobs else 0
+
+    def tile_states(self) -> dict[str, int]:
+        """Outstanding tiles of the live jobs by state: queued (no worker has it) and rendering
+        (a worker's lease: pending in the consumer group)."""
+        jobs = self.active_jobs(limit=ALL_JOBS)
+        p = self.r.pipeline(transaction=False)
+        for j in jobs:
+            p.xlen(k_tiles(j))
+            p.xpending(k_tiles(j), GROUP)
+        got = p.execute(raise_on_error=False) if jobs else []
+        total = sum(n for n in got[0::2] if isinstance(n, int))
+        rendering = sum(x["pending"] for x in got[1::2] if isinstance(x, dict))
+        return {"queued": total - rendering, "rendering": rendering}
 
     def dead_letters(self, count: int = 100) -> list[dict]:
         return [{_s(k): _s(v) for k, v in f.items()} | {"id": _s(i)}

@@ -11,6 +11,7 @@ local status = redis.call('HGET', job_key, 'status')
 if status == 'queued' or status == 'rendering' then
   redis.call('HSET', job_key, 'error', err)
   status_event(job_key, events, farm_events, job, 'failed', now, err)
+  redis.call('HINCRBY', stats, 'jobs_failed', 1)
   redis.call('ZREM', active, job)
   redis.call('SREM', assemble, job)
   redis.call('ZADD', finished, math.floor(tonumber(now) * 1000), job)

@@ -13,4 +13,18 @@ redis.call('SREM', assemble, job)
 redis.call('ZADD', finished, math.floor(tonumber(now) * 1000), job)
 -- UNLINK: a huge stream is freed in the background, not while Redis waits
 if new_status ~= 'done' then redis.call('UNLINK', tiles) end
+-- the farm's counters (rf:stats, KEYS[8]): jobs finished by status; a done job's seconds from
+-- its submission, in the histogram buckets that follow the script's own ARGS (queue.py's
+-- JOB_SECONDS_BUCKETS)
+local stats = KEYS[8]
+redis.call('HINCRBY', stats, 'jobs_' .. new_status, 1)
+if new_status == 'done' then
+  local seconds = tonumber(now) - tonumber(redis.call('HGET', job_key, 'created_at'))
+  local le = '+Inf'
+  for i = 5, #ARGS do
+    if seconds <= tonumber(ARGS[i]) then le = ARGS[i]; break end
+  end
+  redis.call('HINCRBYFLOAT', stats, 'job_s_sum', seconds)
+  redis.call('HINCRBY', stats, 'job_s:' .. le, 1)
+end
 return new_status
