@@ -8,6 +8,8 @@ its rtc* symbols stay undefined, and tracer/native loads the libembree4 of the e
 RTLD_GLOBAL before it, so the build needs neither embreex nor Embree's headers (kernel.c declares
 the part of Embree 4's C API it calls). A second, generated unit records kernel.c's SHA-256, so
 that a source tree whose kernel.c changed after the build says so instead of running stale code.
+tracer/native/scan.c (the NFF reader's tokenizer, no Embree) becomes _scan.so the same way, its
+SHA-256 recorded as rf_scan_sha256.
 
 The compiler is $CC, else cc, else gcc; with none, the install fails with the command that fixes
 it. Everything else about the project is in pyproject.toml.
@@ -30,6 +32,7 @@ from setuptools.command.build_ext import build_ext
 from setuptools.errors import CompileError, PlatformError
 
 KERNEL = "tracer/native/kernel.c"
+SCANNER = "tracer/native/scan.c"
 # -ffp-contract=off: no fused multiply-adds, so the float64 tests round exactly as numpy's
 CFLAGS = ["-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno"]
 FIX = (
@@ -73,9 +76,10 @@ class BuildKernel(build_ext):
             )
         source = Path(ext.sources[0])
         digest = hashlib.sha256(source.read_bytes()).hexdigest()
-        stamp = Path(self.build_temp) / "kernel_sha256.c"
+        symbol = "rf_kernel_sha256" if ext.name.endswith("_kernel") else "rf_scan_sha256"
+        stamp = Path(self.build_temp) / f"{symbol}.c"
         stamp.parent.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(f'const char rf_kernel_sha256[] = "{digest}";\n')
+        stamp.write_text(f'const char {symbol}[] = "{digest}";\n')
         out = Path(self.get_ext_fullpath(ext.name))
         out.parent.mkdir(parents=True, exist_ok=True)
         cmd = [*compiler(), *CFLAGS, str(source), str(stamp), "-o", str(out), "-lm"]
@@ -100,7 +104,10 @@ BUILD_BASE = tempfile.mkdtemp(prefix="rayfarm-build-")
 atexit.register(shutil.rmtree, BUILD_BASE, ignore_errors=True)
 
 setup(
-    ext_modules=[Extension("tracer.native._kernel", sources=[KERNEL])],
+    ext_modules=[
+        Extension("tracer.native._kernel", sources=[KERNEL]),
+        Extension("tracer.native._scan", sources=[SCANNER]),
+    ],
     cmdclass={"build_ext": BuildKernel},
     options={"build": {"build_base": BUILD_BASE}},
 )

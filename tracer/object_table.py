@@ -273,6 +273,12 @@ class ObjectTable(Sequence):
         model = self.models.get(index)
         return model.material if model is not None else self.names[self.material[index]]
 
+    def used_material_names(self) -> set[str]:
+        """The set of material names the objects use (set(material_names()), without a list
+        of one name per object)."""
+        used = np.unique(self.material[self.material >= 0]).tolist()
+        return {self.names[i] for i in used} | {m.material for m in self.models.values()}
+
     def material_names(self) -> list[str]:
         """Every object's material name, in document order."""
         arr = np.array(self.names + [""], dtype=object)[
@@ -515,25 +521,47 @@ def table_polygon_issues(table: ObjectTable) -> list[tuple[str, str]]:
     sizes, first = np.unique(counts, return_index=True)
     issues: list[tuple[str, str]] = []
     for m in sizes[np.argsort(first)].tolist():  # groups in order of first appearance
-        rows = np.flatnonzero(counts == m)
-        pts = table.poly_vertices[table.poly_start[rows][:, None] + np.arange(m)]
+        if len(sizes) == 1:  # all polygons have m vertices: the CSR table is (k, m, 3) already
+            rows, pts = np.arange(len(counts)), table.poly_vertices.reshape(len(counts), m, 3)
+        else:
+            rows = np.flatnonzero(counts == m)
+            pts = table.poly_vertices[table.poly_start[rows][:, None] + np.arange(m)]
         issues += _group_issues(index[rows].tolist(), pts)
     return issues
+
+
+def _triangle_measures(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """extent, size and area of _group_issues for triangles (k, 3, 3), the same values bit for
+    bit, with vertex-wise operations on (k, 3) arrays instead of reductions over the small
+    axes: numpy reduces a middle axis in order ((a + b) + c), max and min are exact, np.cross
+    is the elementwise a1*b2 - a2*b1 formula either way."""
+    p0, p1, p2 = pts[:, 0], pts[:, 1], pts[:, 2]
+    centre = (p0 + p1 + p2) / 3.0  # pts.mean(axis=1)
+    q0, q1, q2 = p0 - centre, p1 - centre, p2 - centre
+    a = np.maximum(np.maximum(np.abs(q0), np.abs(q1)), np.abs(q2))
+    extent = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+    safe = np.where(extent > 0.0, extent, 1.0)[:, None]
+    q0, q1, q2 = q0 / safe, q1 / safe, q2 / safe
+    box = np.maximum(np.maximum(q0, q1), q2) - np.minimum(np.minimum(q0, q1), q2)
+    size = np.linalg.norm(box, axis=1)
+    normal = np.cross(q0, q1) + np.cross(q1, q2) + np.cross(q2, q0)
+    return extent, size, 0.5 * np.linalg.norm(normal, axis=1)
 
 
 def _group_issues(idx: list[int], pts: np.ndarray) -> list[tuple[str, str]]:
     """The issues of k polygons of m vertices each, pts (k, m, 3), objects idx (only the
     polygons with an issue are visited one by one)."""
-    pts = pts - pts.mean(axis=1, keepdims=True)  # centred: small polygons far away keep area
-    extent = np.abs(pts).max(axis=(1, 2))
-    safe = np.where(extent > 0.0, extent, 1.0)
-    pts = pts / safe[:, None, None]  # unit scale: no overflow or underflow whatever the units
-    size = np.linalg.norm(pts.max(axis=1) - pts.min(axis=1), axis=1)  # box diagonal
-    nxt = np.roll(pts, -1, axis=1)
-    area = 0.5 * np.linalg.norm(np.cross(pts, nxt).sum(axis=1), axis=1)
     if pts.shape[1] == 3:  # a triangle lies in its plane: SVD's third singular value is 0 up
-        dist = np.zeros(pts.shape[:2])  # to rounding (~1e-16 of the size, vs the 1e-6 allowed)
+        extent, size, area = _triangle_measures(pts)  # to rounding (~1e-16 of the size, vs
+        dist = np.zeros(pts.shape[:2])  # the 1e-6 allowed)
     else:
+        pts = pts - pts.mean(axis=1, keepdims=True)  # centred: small polygons far away keep area
+        extent = np.abs(pts).max(axis=(1, 2))
+        safe = np.where(extent > 0.0, extent, 1.0)
+        pts = pts / safe[:, None, None]  # unit scale: no overflow or underflow whatever the units
+        size = np.linalg.norm(pts.max(axis=1) - pts.min(axis=1), axis=1)  # box diagonal
+        nxt = np.roll(pts, -1, axis=1)
+        area = 0.5 * np.linalg.norm(np.cross(pts, nxt).sum(axis=1), axis=1)
         normal = np.linalg.svd(pts)[2][:, 2]  # least-squares plane through the centroid
         dist = np.abs(np.einsum("kmj,kj->km", pts, normal))
     worst = dist.argmax(axis=1)

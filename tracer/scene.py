@@ -233,10 +233,10 @@ class Scene(BaseModel):
     @model_validator(mode="after")
     def _check(self) -> "Scene":
         known = f"known: {', '.join(sorted(self.materials))}" if self.materials else "none defined"
-        names = self.objects.material_names()
-        unknown = sorted(set(names) - set(self.materials))
+        unknown = sorted(self.objects.used_material_names() - set(self.materials))
         issues = []
         if unknown:  # rare: visit the objects
+            names = self.objects.material_names()
             issues = [(f"objects.{i}.material", f"unknown material {name!r} ({known})")
                       for i, name in enumerate(names) if name not in self.materials]  # fmt: skip
         issues += table_polygon_issues(self.objects)  # every polygon is a row of the table

@@ -21,6 +21,7 @@ import pytest
 
 from service.cli import main
 from tracer import native
+from tracer.native import scan
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,6 +99,7 @@ def _build_tree(tmp_path: Path) -> Path:
     for name in ("setup.py", "pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, tree / name)
     shutil.copy(native.SOURCE, tree / "tracer" / "native" / "kernel.c")
+    shutil.copy(scan.SOURCE, tree / "tracer" / "native" / "scan.c")
     return tree
 
 
@@ -142,3 +144,23 @@ def test_build_compiles_the_kernel_without_linking_embree(tmp_path):
     assert native._declare(ctypes.CDLL(str(so))).rf_embree_version() == (
         native.load().rf_embree_version()
     )
+
+
+def test_build_compiles_the_nff_scanner_with_its_source_hash(tmp_path):
+    tree = _build_tree(tmp_path)
+    res = _build(tree)
+    assert res.returncode == 0, res.stderr[-2000:]
+    cmd = next(line for line in res.stdout.splitlines() if "scan.c" in line and "-o" in line)
+    assert "-O2 -std=c11 -fPIC -shared -ffp-contract=off -fno-math-errno" in cmd
+    lib = ctypes.CDLL(str(tree / "tracer" / "native" / "_scan.so"))
+    built = (ctypes.c_char * 65).in_dll(lib, "rf_scan_sha256").value.decode()
+    assert built == hashlib.sha256(scan.SOURCE.read_bytes()).hexdigest()
+
+
+def test_scanner_built_from_another_source_is_an_error(monkeypatch, tmp_path):
+    other = tmp_path / "scan.c"
+    other.write_text(scan.SOURCE.read_text() + "\n/* changed */\n")
+    monkeypatch.setattr(scan, "SOURCE", other)
+    monkeypatch.setattr(scan, "_lib", None)
+    with pytest.raises(RuntimeError, match="was built from another scan.c: reinstall rayfarm"):
+        scan.load()

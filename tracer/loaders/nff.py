@@ -34,7 +34,7 @@ import numpy as np
 
 from ..object_table import CONE, POLYGON, SPHERE
 from ..scene import FORMAT, SceneError
-from .nff_columns import Columns, run_length
+from .nff_columns import Columns, Tokens
 
 __all__ = ["ENTITIES", "NO_HIGHLIGHT", "looks_like_nff", "parse_nff", "parse_nff_located"]
 
@@ -122,7 +122,7 @@ class _Parser:
     def __init__(self, text: str, name: str) -> None:
         self.name = name
         self.text = _strip_comments(text[1:] if text.startswith("\ufeff") else text)
-        self.toks = self.text.split()
+        self.toks = Tokens(self.text)  # str.split()'s tokens (scanned: also their values)
         self.n = len(self.toks)
         self.where = _Located(self.text)
         self.background: list[float] | None = None
@@ -175,6 +175,9 @@ class _Parser:
     # -- numbers -------------------------------------------------------------------------------
     def numbers(self, i: int, count: int, head: int, what: Callable[[int], str]) -> list[float]:
         """toks[i : i + count] as floats; otherwise an error naming the first bad token."""
+        fast = self.toks.numbers(i, count)
+        if fast is not None:
+            return fast
         chunk = self.toks[i : i + count]
         try:
             vals = list(map(float, chunk))
@@ -350,16 +353,9 @@ class _Parser:
         if self.current is None:  # as entity by entity: its numbers first, then the material
             self.entity_values(i, kind)
         name = self.material_name(i)
-        count = run_length(self.toks, i, stride, head_tok, count_tok)
-        first = 1 if count_tok is None else 2
-        block = self.toks[i : i + count * stride]
-        try:
-            cols = [list(map(float, block[o::stride])) for o in range(first, stride)]
-            values = np.array(cols, dtype=np.float64).T
-            ok = bool(np.isfinite(values).all())
-        except ValueError:
-            ok = False
-        if not ok:  # one by one: the error names the token (or the run is fine after all)
+        count = self.toks.run_length(i, stride, head_tok, count_tok)
+        values = self.toks.block(i, count, stride, 1 if count_tok is None else 2)
+        if values is None:  # one by one: the error names the token (or the run is fine after all)
             values = np.array([self.entity_values(i + k * stride, kind) for k in range(count)])
         heads = np.arange(i, i + count * stride, stride)
         self.cols.add(kind, int(name[1:]), heads, values)

@@ -1,17 +1,112 @@
-"""The NFF reader's objects as columns (tracer.object_table.ObjectColumns), gathered run by run.
+"""The NFF reader's tokens and objects: the text's tokens (:class:`Tokens`), runs of one entity
+found and read as arrays, the objects as columns (tracer.object_table.ObjectColumns).
 
 An NFF file lists its geometry entity by entity, but mostly as long runs of one kind (SPD's tetra:
-65,536 ``p 3`` in a row): :func:`run_length` finds such a run with list slices (no Python step per
-entity), and :class:`Columns` keeps each run's numbers as one array.
+65,536 ``p 3`` in a row): :meth:`Tokens.run_length` finds such a run (no Python step per entity),
+:meth:`Tokens.block` reads its numbers as one array, and :class:`Columns` keeps each run's
+numbers. ASCII text is tokenized by the compiled scanner (tracer/native/scan.c: offsets and
+float values in one pass); other text by ``str.split`` and ``float``, as before.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..native.scan import DIGITS, NUMBER, scan
 from ..object_table import CONE, POLYGON, SPHERE, ObjectColumns
 
-__all__ = ["Columns", "run_length"]
+__all__ = ["Columns", "Tokens", "run_length"]
+_LETTER = {"s": 1, "p": 2, "c": 3, "pp": 4}  # the entities read in runs (scan.c's codes)
+
+
+class Tokens:
+    """The white-space separated tokens of a text, as ``text.split()`` gives them: ``len``,
+    ``tokens[i]`` and ``tokens[a:b]`` are str.split()'s; ``value``/``flags`` (ASCII text only,
+    else None) are the scanner's float values and flags (tracer/native/scan.py)."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        try:
+            data = text.encode("ascii")
+        except UnicodeEncodeError:
+            data = None
+        if data is None:
+            self.list: list[str] | None = text.split()
+            self.value = self.flags = None
+            self.n = len(self.list)
+            return
+        self.list = None
+        self.start, self.end, self.value, self.flags = scan(data)
+        self.n = len(self.start)
+        self.code = self.flags >> 2  # scan.c: 1 's', 2 'p', 3 'c', 4 'pp', else 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, k):
+        if self.list is not None:
+            return self.list[k]
+        if isinstance(k, slice):
+            a, b = self.start[k].tolist(), self.end[k].tolist()
+            return [self.text[x:y] for x, y in zip(a, b, strict=True)]
+        if k < 0:
+            k += self.n
+        return self.text[int(self.start[k]) : int(self.end[k])]
+
+    def numbers(self, i: int, count: int) -> list[float] | None:
+        """tokens[i : i + count] as floats if they are all plain, finite decimal numbers (the
+        values float() gives), else None (the caller's float() decides and names the error)."""
+        if self.value is None or i + count > self.n:
+            return None
+        vals = self.value[i : i + count]
+        if (self.flags[i : i + count] & NUMBER).all() and np.isfinite(vals).all():
+            return vals.tolist()
+        return None
+
+    def run_length(self, i: int, stride: int, head: str, count: str | None) -> int:
+        """:func:`run_length` of these tokens (the same answer), with arrays where scanned."""
+        if self.list is not None:
+            return run_length(self.list, i, stride, head, count)
+        n, code = self.n, self.code
+        want = _LETTER[head]
+        if count is not None and not count.isdigit():  # '+3', '٣': one entity at a time
+            return 1
+        nv = float(count) if count is not None else None
+        length, probe = 1, 16
+        while i + (length + 1) * stride <= n:
+            a = i + length * stride
+            end = min(a + probe * stride, n - stride + 1)
+            same = code[a:end:stride] == want
+            if count is not None:  # the count token: the same digits as the first entity's
+                c = slice(a + 1, end + 1, stride)
+                same &= (self.flags[c] & DIGITS).astype(bool) & (self.value[c] == nv)
+                same &= (self.end[c] - self.start[c]) == len(count)
+            if same.all():
+                length += len(same)
+                probe *= 2
+                continue
+            return length + int(np.argmin(same))
+        return length
+
+    def block(self, i: int, count: int, stride: int, first: int) -> np.ndarray | None:
+        """The numbers of `count` entities of `stride` tokens from i on, each from its token
+        `first` on, as a (count, stride - first) array; None if one of them is not a plain,
+        finite decimal number."""
+        if self.list is not None:
+            block = self.list[i : i + count * stride]
+            try:
+                cols = [list(map(float, block[o::stride])) for o in range(first, stride)]
+                values = np.array(cols, dtype=np.float64).T
+            except ValueError:
+                return None
+            return values if np.isfinite(values).all() else None
+        if i + count * stride > self.n:  # cut short: the caller names the missing token
+            return None
+        sl = slice(i, i + count * stride)
+        values = self.value[sl].reshape(count, stride)[:, first:]
+        ok = (self.flags[sl].reshape(count, stride)[:, first:] & NUMBER).all()
+        return values if ok and np.isfinite(values).all() else None
+
 
 _WIDTH = {SPHERE: 4, CONE: 8}
 
