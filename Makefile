@@ -58,6 +58,13 @@ bench: $(STAMP)
 bench-spd: $(STAMP)
 	$(BIN)/python bench/spd.py
 
+# Big worlds (issue 13): 600k spheres, 262k-524k triangles, a 1.1M-triangle mesh, 100k inline
+# spheres, rayfarm and POV-Ray side by side (bench/scale.py; docs/benchmarks.md). Long: not part
+# of make test. RAYFARM_BENCH_10M=1 adds the 10M-triangle bunny (one run each, minutes).
+.PHONY: bench-scale
+bench-scale: $(STAMP)
+	$(BIN)/python bench/scale.py
+
 # Many jobs through a real farm, all deleted: Redis must return to its baseline (bench/soak.py).
 .PHONY: soak
 soak: $(STAMP)

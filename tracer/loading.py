@@ -124,12 +124,17 @@ def _check_shape(data: Any, name: str, objects: ObjectColumns | None = None) -> 
 
 
 def _json_pairs(pairs: list[tuple[str, Any]]) -> dict:
-    out: dict = {}
-    for key, value in pairs:
-        if key in out:
+    """The object's dict; _DuplicateKey naming the first key that repeats. One C-level dict()
+    per object: only an object with a repeat is walked key by key."""
+    out = dict(pairs)
+    if len(out) == len(pairs):
+        return out
+    seen: set[str] = set()
+    for key, _ in pairs:
+        if key in seen:
             raise _DuplicateKey(key)
-        out[key] = value
-    return out
+        seen.add(key)
+    raise AssertionError("unreachable: fewer keys than pairs without a repeat")
 
 
 def _parse_json(text: str, name: str) -> Any:

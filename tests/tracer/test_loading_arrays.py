@@ -132,3 +132,27 @@ def test_table_dumps_as_pydantic_does():
     assert json.loads(canonical_json(scene))["objects"] == expected
     assert list(scene.objects) == models
     assert [o.type for o in scene.objects] == [o["type"] for o in objects]
+
+
+def test_json_duplicate_key_deep_in_the_objects_is_named():
+    """The decoder's object hook builds each dict at C speed and walks only an object whose
+    keys repeat: the first key that repeats is named, as before."""
+    doc = json.loads(load_scene_doc_json())
+    text = json.dumps(doc)
+    spheres = ['{"type": "sphere", "center": [0, 0, 5], "radius": 1, "material": "m"}'] * N
+    spheres[BAD] = ('{"type": "sphere", "center": [0, 0, 5], "material": "m", "radius": 1, '
+                    '"center": [1, 1, 1], "material": "n"}')  # fmt: skip
+    text = text.replace('"objects": []', '"objects": [' + ", ".join(spheres) + "]")
+    with pytest.raises(SceneError) as err:
+        load_scene(text.encode(), kind="json")  # (a YAML retry of 4 MB would take a minute)
+    assert str(err.value) == "document: invalid JSON: duplicate key 'center'"
+
+
+def load_scene_doc_json() -> str:
+    return json.dumps({
+        "format": "rayfarm/scene@1",
+        "camera": {"eye": [0, 0, -5], "look_at": [0, 0, 0], "up": [0, 1, 0], "fov_y_deg": 40},
+        "image": {"width": 8, "height": 8},
+        "background": [0, 0, 0], "ambient": [1, 1, 1], "lights": [],
+        "materials": {"m": {}}, "objects": [],
+    })  # fmt: skip

@@ -10,6 +10,8 @@ float values in one pass); other text by ``str.split`` and ``float``, as before.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..native.scan import DIGITS, NUMBER, scan
@@ -39,6 +41,7 @@ class Tokens:
         self.start, self.end, self.value, self.flags = scan(data)
         self.n = len(self.start)
         self.code = self.flags >> 2  # scan.c: 1 's', 2 'p', 3 'c', 4 'pp', else 0
+        self._gets, self._bounds = 0, None  # Python lists of the offsets, once often asked
 
     def __len__(self) -> int:
         return self.n
@@ -49,6 +52,11 @@ class Tokens:
         if isinstance(k, slice):
             a, b = self.start[k].tolist(), self.end[k].tolist()
             return [self.text[x:y] for x, y in zip(a, b, strict=True)]
+        self._gets += 1
+        if self._gets > 1000 and self._bounds is None:  # many entities read one by one (pp)
+            self._bounds = (self.start.tolist(), self.end.tolist())
+        if self._bounds is not None:
+            return self.text[self._bounds[0][k] : self._bounds[1][k]]
         if k < 0:
             k += self.n
         return self.text[int(self.start[k]) : int(self.end[k])]
@@ -58,10 +66,8 @@ class Tokens:
         values float() gives), else None (the caller's float() decides and names the error)."""
         if self.value is None or i + count > self.n:
             return None
-        vals = self.value[i : i + count]
-        if (self.flags[i : i + count] & NUMBER).all() and np.isfinite(vals).all():
-            return vals.tolist()
-        return None
+        vals = self.value[i : i + count].tolist()  # NaN where a token is not a number
+        return vals if math.isfinite(sum(vals)) else None  # (a sum overflowing: float() decides)
 
     def run_length(self, i: int, stride: int, head: str, count: str | None) -> int:
         """:func:`run_length` of these tokens (the same answer), with arrays where scanned."""
