@@ -8,6 +8,7 @@ import anyio
 from fastapi import Depends, Request
 from prometheus_client import CollectorRegistry
 
+from worker.controls import JobControls
 from worker.queue import Queue
 
 from .previews import PreviewCache
@@ -18,6 +19,11 @@ from .streams import StreamBroker
 def get_queue(request: Request) -> Queue:
     """The process's Queue (one Redis connection pool), made by the app's lifespan."""
     return request.app.state.queue
+
+
+def get_controls(request: Request) -> JobControls:
+    """The operator's actions (worker/controls.py) on the process's Queue."""
+    return request.app.state.controls
 
 
 def get_app_settings(request: Request) -> Settings:
@@ -44,6 +50,7 @@ def get_metrics_registry(request: Request) -> CollectorRegistry:
 
 # the dependencies as route parameter types (FastAPI's Annotated style), one definition each
 QueueDep = Annotated[Queue, Depends(get_queue)]
+ControlsDep = Annotated[JobControls, Depends(get_controls)]
 SettingsDep = Annotated[Settings, Depends(get_app_settings)]
 PreviewsDep = Annotated[PreviewCache, Depends(get_previews)]
 BrokerDep = Annotated[StreamBroker, Depends(get_broker)]

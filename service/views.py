@@ -19,7 +19,7 @@ class JobStats(BaseModel):
 class Job(BaseModel):
     id: str
     name: str
-    status: str = Field(description="queued, rendering, done, failed or cancelled")
+    status: str = Field(description="queued, rendering, paused, done, failed or cancelled")
     tiles_total: int
     tiles_done: int
     progress: float = Field(description="tiles_done / tiles_total, 0..1")
@@ -46,6 +46,26 @@ class JobTiles(BaseModel):
     )
 
 
+class TileDetail(BaseModel):
+    tile: int
+    rect: list[int] = Field(description="[x0, y0, x1, y1], pixels, x1 and y1 exclusive")
+    state: str = Field(description="queued, rendering, done or failed")
+    worker: str | None = Field(description="who rendered it (done), renders it, or last failed it")
+    attempts: int = Field(description="deliveries of its task (0: never taken)")
+    seconds: float | None = Field(description="render seconds of its committed result")
+    error: str | None = Field(description="its last error (a dead letter)")
+
+
+class JobTilesDetail(JobTiles):
+    tiles: list[TileDetail]
+
+
+class JobPatch(BaseModel):
+    model_config = {"extra": "forbid"}
+    priority: int | None = Field(None, ge=-1000, le=1000, description="higher first")
+    name: str | None = Field(None, max_length=200)
+
+
 class CurrentTile(BaseModel):
     job: str
     tile: int
@@ -62,6 +82,7 @@ class Worker(BaseModel):
     rays: int
     rays_per_second: float
     alive: bool
+    draining: bool = Field(False, description="asked to stop after its current tile")
 
 
 class ErrorItem(BaseModel):
@@ -165,4 +186,5 @@ def worker_view(info: dict[str, Any]) -> dict[str, Any]:
         "rays": _int(info.get("rays")),
         "rays_per_second": _float(info.get("rays_per_s")) or 0.0,
         "alive": bool(info.get("alive")),
+        "draining": info.get("drain") == "1",
     }

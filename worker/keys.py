@@ -16,6 +16,10 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:job:{id}:scan       HASH    the reconciler's pass over a job with tiles missing: rev,
                                    phase (stream|tiles), cursor (reconcile.lua)
     rf:job:{id}:seen       SET     tile indices that pass found in the stream
+    rf:job:{id}:log        HASH    tile index → "worker TAB seconds TAB deliveries" of its commit
+                                   (the task view, GET /jobs/{id}/tiles?detail=true)
+    rf:job:{id}:errors     HASH    tile index → "worker TAB deliveries TAB error" of its last
+                                   dead letter (kept across a retry: the tile's last error)
     rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
                                    written once per content hash (SET NX), shared by jobs; it
                                    expires SCENE_GRACE_MS after its last job is deleted
@@ -31,7 +35,8 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:dead                STREAM  dead letters: job, tile, deliveries, consumer, error
     rf:events              STREAM  farm-wide events (job status changes), capped ~EVENTS_MAXLEN
     rf:workers             ZSET    worker id → last heartbeat (epoch ms)
-    rf:worker:{id}         HASH    host, pid, started_at, current, tiles_done, rays, busy_s
+    rf:worker:{id}         HASH    host, pid, started_at, current, tiles_done, rays, busy_s;
+                                   drain = "1" once POST /workers/{id}/drain asked it to stop
     rf:worker:{id}:alive   STRING  "1" with a TTL of ALIVE_BEATS heartbeats: gone = dead
     rf:stats               HASH    farm counters: tiles_done, dead_letters, tile_s:<bucket>
 
@@ -77,6 +82,14 @@ def k_seen(job: str) -> str:
     return f"rf:job:{job}:seen"
 
 
+def k_tile_log(job: str) -> str:
+    return f"rf:job:{job}:log"
+
+
+def k_errors(job: str) -> str:
+    return f"rf:job:{job}:errors"
+
+
 def k_scene(scene: str) -> str:
     return f"rf:scene:{scene}"
 
@@ -104,6 +117,13 @@ def k_alive(worker: str) -> str:
 K_JOBS, K_ACTIVE, K_ASSEMBLE, K_DEAD = "rf:jobs", "rf:active", "rf:assemble", "rf:dead"
 K_WAKE, K_FINISHED = "rf:assemble:wake", "rf:finished"
 K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
+
+
+WORKER_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._:@-]{0,127}")  # a consumer name we accept
+
+
+def valid_worker_id(value: str) -> bool:
+    return isinstance(value, str) and WORKER_ID.fullmatch(value) is not None
 
 
 JOB_ID = re.compile(r"[0-9a-f]{12}")  # new_job_id's format: 6 random bytes as lowercase hex

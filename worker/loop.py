@@ -241,7 +241,7 @@ class Worker:
             if tile is not None and not self.q.renew(tile, self.id):
                 log.warning("job %s tile %d: lease lost; this result will be discarded",
                             tile.job, tile.tile)  # fmt: skip
-        self.q.heartbeat(
+        drain = self.q.heartbeat(
             self.id,
             {
                 "host": self.host,
@@ -256,6 +256,9 @@ class Worker:
             },
             ttl_s=ALIVE_BEATS * self.cfg.heartbeat_s,
         )
+        if drain and not self._stop.is_set():  # POST /workers/{id}/drain
+            log.info("worker %s: drained; it stops after the tile it has", self.id)
+            self.stop()
 
     def _beat_loop(self) -> None:
         while not self._stop.wait(self.cfg.heartbeat_s):

@@ -38,6 +38,7 @@ from .keys import (
     K_WORKERS,
     k_alive,
     k_done,
+    k_errors,
     k_events,
     k_job,
     k_owner_jobs,
@@ -47,6 +48,7 @@ from .keys import (
     k_scene,
     k_scene_jobs,
     k_seen,
+    k_tile_log,
     k_tiles,
     k_worker,
     new_job_id,
@@ -74,9 +76,10 @@ class Status(StrEnum):
     DONE = "done"
     FAILED = "failed"
     CANCELLED = "cancelled"
+    PAUSED = "paused"  # workers take none of its tiles (POST /jobs/{id}/pause)
 
 
-LIVE = (Status.QUEUED, Status.RENDERING)
+LIVE = (Status.QUEUED, Status.RENDERING, Status.PAUSED)  # not finished: its tiles may commit
 FINISHED = (Status.DONE, Status.FAILED, Status.CANCELLED)
 
 JOB_FIELDS = (
@@ -91,7 +94,10 @@ TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene")
 # takes CONSTANTS from the head of ARGV; each script names its KEYS and its own arguments.
 _LUA = resources.files(__package__) / "lua"
 _LIB = (_LUA / "lib.lua").read_text(encoding="utf-8")
-_NAMES = "commit renew start finish reconcile deadletter repair delete queue_tiles".split()
+_NAMES = (
+    "commit renew start finish reconcile deadletter repair delete queue_tiles "
+    "pause resume patch retry"
+).split()
 _SCRIPTS = {name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8") for name in _NAMES}
 
 
@@ -131,7 +137,7 @@ def now_s() -> float:
     return time.time()
 
 
-class _Script:
+class Script:
     """A registered Lua script; every call passes CONSTANTS ahead of its own arguments."""
 
     def __init__(self, client: redis.Redis, name: str):
@@ -148,15 +154,15 @@ class Queue:
     def __init__(self, client: redis.Redis, scene_grace_ms: int = SCENE_GRACE_MS):
         self.r = client
         self.scene_grace_ms = scene_grace_ms
-        self._repair = _Script(client, "repair")
-        self._delete = _Script(client, "delete")
-        self._queue_tiles = _Script(client, "queue_tiles")
-        self._commit = _Script(client, "commit")
-        self._renew = _Script(client, "renew")
-        self._start = _Script(client, "start")
-        self._finish = _Script(client, "finish")
-        self._reconcile = _Script(client, "reconcile")
-        self._deadletter = _Script(client, "deadletter")
+        self._repair = Script(client, "repair")
+        self._delete = Script(client, "delete")
+        self._queue_tiles = Script(client, "queue_tiles")
+        self._commit = Script(client, "commit")
+        self._renew = Script(client, "renew")
+        self._start = Script(client, "start")
+        self._finish = Script(client, "finish")
+        self._reconcile = Script(client, "reconcile")
+        self._deadletter = Script(client, "deadletter")
 
     @classmethod
     def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
@@ -300,7 +306,8 @@ class Queue:
         scene, owner = (_s(x or "") for x in self.r.hmget(k_job(job), ["scene", "owner"]))
         keys = [k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job), k_scan(job),
                 k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene),
-                k_owner_jobs(owner), k_owner_live(owner)]  # fmt: skip
+                k_owner_jobs(owner), k_owner_live(owner), k_tile_log(job),
+                k_errors(job)]  # fmt: skip
         return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
 
     def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
@@ -381,6 +388,7 @@ class Queue:
                     K_ASSEMBLE,
                     K_ACTIVE,
                     K_WAKE,
+                    k_tile_log(tile.job),
                 ],
                 args=[
                     tile.job,
@@ -402,7 +410,7 @@ class Queue:
         """Give up on a tile: record it, fail its job (the other jobs go on)."""
         self._deadletter(
             keys=[k_job(tile.job), k_tiles(tile.job), k_events(tile.job), K_EVENTS, K_ACTIVE,
-                  K_ASSEMBLE, K_DEAD, K_STATS, K_FINISHED],
+                  K_ASSEMBLE, K_DEAD, K_STATS, K_FINISHED, k_errors(tile.job)],
             args=[tile.job, tile.entry, tile.tile, tile.deliveries, consumer, repr(now_s()),
                   error],
         )  # fmt: skip
@@ -471,13 +479,15 @@ class Queue:
         return int(self.r.scard(k_done(job)))
 
     # -- heartbeats -----------------------------------------------------------------------------
-    def heartbeat(self, worker: str, info: dict, ttl_s: float) -> None:
+    def heartbeat(self, worker: str, info: dict, ttl_s: float) -> bool:
+        """Write the worker's record and alive key; True once it was asked to drain."""
         now = now_s()
         p = self.r.pipeline(transaction=False)
         p.hset(k_worker(worker), mapping={**info, "heartbeat": repr(now)})
         p.set(k_alive(worker), "1", px=int(ttl_s * 1000))
         p.zadd(K_WORKERS, {worker: int(now * 1000)})
-        p.execute()
+        p.hget(k_worker(worker), "drain")
+        return p.execute()[-1] is not None
 
     def workers(self, since_s: float = 3600.0) -> list[dict]:
         """Workers seen in the last `since_s` seconds, each with `alive` from its TTL key."""

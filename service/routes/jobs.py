@@ -14,7 +14,7 @@ from starlette.requests import ClientDisconnect
 from worker.queue import FINISHED, LIVE, Status
 
 from ..auth import PrincipalDep, owned_job
-from ..deps import PreviewsDep, QueueDep, SettingsDep
+from ..deps import ControlsDep, PreviewsDep, QueueDep, SettingsDep
 from ..errors import ApiError
 from ..imaging import job_dir
 from ..settings import MAX_TILE, PRIORITY, Settings
@@ -34,7 +34,7 @@ from ..uploads import (
     upload_from_body,
     upload_from_parts,
 )
-from ..views import ErrorBody, Job, JobTiles, job_view
+from ..views import ErrorBody, Job, JobTiles, JobTilesDetail, job_view
 
 LOW, HIGH = PRIORITY
 
@@ -207,11 +207,18 @@ def get_job(job_id: str, queue: QueueDep, principal: PrincipalDep) -> dict:
 
 @router.get(
     "/jobs/{job_id}/tiles",
-    response_model=JobTiles,
+    response_model=JobTiles | JobTilesDetail,
     responses={404: ERRORS[404]},
-    summary="Which tiles are done: the grid's state at once, however many tiles the job has",
+    summary="Which tiles are done; with ?detail=true each tile's state, worker, attempts, "
+    "render seconds and last error (the task view)",
 )
-def get_job_tiles(job_id: str, queue: QueueDep, principal: PrincipalDep) -> JobTiles:
+def get_job_tiles(
+    job_id: str,
+    queue: QueueDep,
+    controls: ControlsDep,
+    principal: PrincipalDep,
+    detail: Annotated[bool, Query(description="every tile's task record too")] = False,
+) -> JobTiles | JobTilesDetail:
     """The events stream keeps the last ~10,000 events, so a viewer of a bigger job cannot
     rebuild its grid from the replay: it reads this, then follows the events from replay_from
     (read first, so no tile committed in between is missed; a tile seen twice is harmless)."""
@@ -219,8 +226,11 @@ def get_job_tiles(job_id: str, queue: QueueDep, principal: PrincipalDep) -> JobT
     last = queue.last_event_id(job_id)
     ms = int(last.split("-")[0])
     done = sorted(queue.committed_tiles(job_id))
-    return JobTiles(tiles_total=rec["tiles_total"], done=done,
-                    replay_from=f"{max(0, ms - 10_000)}-0" if ms else "0-0")  # fmt: skip
+    replay = f"{max(0, ms - 10_000)}-0" if ms else "0-0"
+    if detail:
+        return JobTilesDetail(tiles_total=rec["tiles_total"], done=done, replay_from=replay,
+                              tiles=controls.tile_detail(rec))  # fmt: skip
+    return JobTiles(tiles_total=rec["tiles_total"], done=done, replay_from=replay)
 
 
 @router.post(

@@ -2,21 +2,24 @@
 -- consumer still owns the entry and the tile is not committed yet. Returns committed,
 -- duplicate, lost, stale or gone; only committed counted anything.
 local job_key, done_key, pixels_key, tiles, events, farm_events, stats, assemble, active,
-      wake = unpack(KEYS)
+      wake, tile_log = unpack(KEYS)
 local job, rev, tile, entry, consumer, pixels, rays, seconds, rect, now, bucket = unpack(ARGS)
 
 local status = redis.call('HGET', job_key, 'status')
 if not status then return 'gone' end
-if (status ~= 'queued' and status ~= 'rendering')
+if not is_live(status)
     or redis.call('HGET', job_key, 'revision') ~= rev then
   pcall(redis.call, 'XACK', tiles, GROUP, entry)
   return 'stale'
 end
-if owner(tiles, entry) ~= consumer then return 'lost' end
+local ok, p = pcall(redis.call, 'XPENDING', tiles, GROUP, entry, entry, 1)
+if not ok or #p == 0 or p[1][2] ~= consumer then return 'lost' end
+local deliveries = p[1][4]
 redis.call('XACK', tiles, GROUP, entry)
 redis.call('XDEL', tiles, entry)
 if redis.call('SADD', done_key, tile) == 0 then return 'duplicate' end
 redis.call('HSET', pixels_key, tile, pixels)
+redis.call('HSET', tile_log, tile, consumer .. '\t' .. seconds .. '\t' .. deliveries)  -- task view
 local done = redis.call('HINCRBY', job_key, 'tiles_done', 1)
 redis.call('HINCRBY', job_key, 'rays', rays)
 redis.call('HINCRBYFLOAT', job_key, 'worker_seconds', seconds)

@@ -5,7 +5,7 @@ local job_key, tiles, events, farm_events, active, assemble, finished = unpack(K
 local job, new_status, now, err = unpack(ARGS)
 
 local status = redis.call('HGET', job_key, 'status')
-if status ~= 'queued' and status ~= 'rendering' then return status or 'gone' end
+if not is_live(status) then return status or 'gone' end
 status_event(job_key, events, farm_events, job, new_status, now, err)
 if err ~= '' then redis.call('HSET', job_key, 'error', err) end
 redis.call('ZREM', active, job)

@@ -14,10 +14,18 @@ local function owner(stream, id)
   return p[1][2]
 end
 
+-- a job whose tiles may still be taken or committed: queued, rendering, or paused (its workers
+-- take no new tile, the ones being rendered finish and count)
+local function is_live(status)
+  return status == 'queued' or status == 'rendering' or status == 'paused'
+end
+
 -- set the job's status (and its start or finish time) and say so on both events streams
 local function status_event(job_key, events, farm_events, job, status, now, err)
   redis.call('HSET', job_key, 'status', status)
-  if status == 'rendering' then redis.call('HSET', job_key, 'started_at', now) end
+  if status == 'rendering' and redis.call('HGET', job_key, 'started_at') == '' then
+    redis.call('HSET', job_key, 'started_at', now)  -- the first time only (resume, retry)
+  end
   if status == 'done' or status == 'failed' or status == 'cancelled' then
     redis.call('HSET', job_key, 'finished_at', now)
   end

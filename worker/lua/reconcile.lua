@@ -12,7 +12,7 @@ local job_key, done_key, tiles, assemble, wake, scan, seen = unpack(KEYS)
 local job, budget = ARGS[1], tonumber(ARGS[2])
 
 local status = redis.call('HGET', job_key, 'status')
-if status ~= 'queued' and status ~= 'rendering' then
+if not is_live(status) then
   redis.call('UNLINK', scan, seen)
   return {0, 0}
 end

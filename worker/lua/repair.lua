@@ -6,7 +6,7 @@ local job_key, done_key, pixels_key, assemble, active = unpack(KEYS)
 local job = ARGS[1]
 
 local status = redis.call('HGET', job_key, 'status')
-if status ~= 'queued' and status ~= 'rendering' then return 0 end
+if not is_live(status) then return 0 end
 local n = 0
 for i = 2, #ARGS do
   local t = ARGS[i]
