@@ -2,7 +2,8 @@
 
 The kernel (tracer/native/kernel.c) computes each analytic test by the same float64 operations
 as tracer/geometry/*.py, refines a triangle hit's t on the triangle's plane, and gives an exact
-tie to the lower (kind, index). This oracle does the same with no acceleration structure at all,
+tie to the lower (kind, index), and never tests the surface a ray leaves (an analytic one on its
+outer side, a triangle on either). This oracle does the same with no acceleration structure at all,
 so the kernel's t, kind and index must equal it bit for bit; only triangle barycentrics differ
 (Embree's are float32, these float64). Pairs are tested in chunks to bound memory.
 """
@@ -55,18 +56,22 @@ def _tests(prims: Primitives):
         return _triangle_t(prims, i, o, d)
 
     return [
-        (TRIANGLE, prims.n_triangles, None, tri),
+        (TRIANGLE, prims.n_triangles, prims.n_analytic, tri),
         (SPHERE, s, 0, sph),
         (CONE, c, s, con),
         (POLYGON, len(prims.polys.edge_count), s + c, pol),
     ]
 
 
-def _skip(rows, i, first, origin, outward):
-    """Pairs the kernel does not test: a ray leaving primitive `first + i` to its outer side."""
-    if first is None or outward is None:
+def _skip(rows, i, first, origin, outward, flat=False):
+    """Pairs the kernel does not test: a ray leaving primitive `first + i` to its outer side
+    (`flat`, a triangle: to either side)."""
+    own = origin[rows] == first + i
+    if flat:
+        return own
+    if outward is None:
         return np.zeros(rows.size, bool)
-    return outward[rows] & (origin[rows] == first + i)
+    return outward[rows] & own
 
 
 def closest(prims: Primitives, o, d, origin, outward=None) -> Hits:
@@ -80,7 +85,7 @@ def closest(prims: Primitives, o, d, origin, outward=None) -> Hits:
     for kind, count, first, test in _tests(prims):
         for rows, i in _pairs(n, count):
             t, u, v = test(i, o[rows], d[rows])
-            t = np.where(_skip(rows, i, first, origin, outward), np.inf, t)
+            t = np.where(_skip(rows, i, first, origin, outward, kind == TRIANGLE), np.inf, t)
             # strictly nearer, or an exact tie with a higher (kind, index) so far
             better = (t < h.t[rows]) | ((t == h.t[rows]) & np.isfinite(t) & (
                 (kind < h.kind[rows]) | ((kind == h.kind[rows]) & (i < h.idx[rows]))))  # fmt: skip
@@ -104,9 +109,9 @@ def occluded(prims: Primitives, o, d, dist, origin, outward=None) -> np.ndarray:
     blocked = np.zeros(n, bool)
     for j in range(len(prims.plane_point)):
         blocked |= plane.intersect(prims.plane_point[j], prims.plane_normal[j], o, d) < dist
-    for _, count, first, test in _tests(prims):
+    for kind, count, first, test in _tests(prims):
         for rows, i in _pairs(n, count):
             t = test(i, o[rows], d[rows])[0]
-            hit = (t < dist[rows]) & ~_skip(rows, i, first, origin, outward)
+            hit = (t < dist[rows]) & ~_skip(rows, i, first, origin, outward, kind == TRIANGLE)
             blocked[rows[hit]] = True
     return blocked

@@ -6,11 +6,14 @@ compare the fast tracer against it on tiny images.
 
 Conventions (where the spec leaves room):
 
-* Scene size S = the largest extent of the bounding box of all finite geometry (spheres, cones,
-  polygons, triangles; planes are excluded), at least 1.
-* A hit counts only for t > T_MIN_REL * S (every ray: primary, secondary and shadow).
-* Secondary and shadow rays start at P + OFFSET_REL * S * sign(Ng . d) * Ng, i.e. pushed off the
-  surface along the geometric normal, toward the side the new ray travels.
+* A hit counts for t > 0 (every ray: primary, secondary and shadow).
+* Secondary and shadow rays start at P + OFFSET_REL * M * sign(Ng . d) * Ng, i.e. pushed off the
+  surface along the geometric normal, toward the side the new ray travels, where M is the hit's
+  own magnitude: max|P| + max|o| + t + the primitive's magnitude (the largest |coordinate| of its
+  bounds; a plane's point), everything float64's rounding of the hit point is relative to. The
+  offset follows the hit, not the scene: a 0.3-wide object beside a sphere of radius 1e7 is
+  spawned from as precisely as it would be alone (OFFSET_REL = 1e-12 is ~1e4 float64 roundings;
+  Scene.offset_of can be replaced to give another rule).
 * "Outward" geometric normals, used to decide entering vs leaving for refraction: sphere and cone
   point away from the axis/centre; a plane uses its ``normal``; a polygon uses its Newell normal
   (right-hand rule: vertices counter-clockwise seen from outside); a triangle uses
@@ -30,8 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-T_MIN_REL = 1e-9
-OFFSET_REL = 1e-7
+OFFSET_REL = 1e-12
 
 MATERIAL_DEFAULTS = {
     "color": [1.0, 1.0, 1.0],
@@ -155,6 +157,8 @@ class Hit:
     geo_normal: np.ndarray  # unit, outward (see module docstring)
     shading_normal: np.ndarray  # unit, not yet turned toward the ray
     material: dict
+    obj: object = None  # the primitive hit (Scene.intersect fills it in)
+    mag: float = 0.0  # the hit's magnitude M (module docstring; Scene.intersect)
 
 
 def ray_plane_t(o, d, n, point) -> float | None:
@@ -316,25 +320,31 @@ class Scene:
         self.background = vec(doc["background"])
         self.ambient = vec(doc["ambient"])
         self.max_depth = int(doc.get("image", {}).get("max_depth", 5))
-        pts = [p for obj in self.objects for p in obj.bounds]
-        extent = float(np.max(np.ptp(np.array(pts), axis=0))) if pts else 0.0
-        self.size = max(extent, 1.0)
-        self.tmin = T_MIN_REL * self.size
-        self.offset = OFFSET_REL * self.size
+        for obj in self.objects:  # the primitive's magnitude, for the spawn offset
+            pts = obj.bounds if len(obj.bounds) else [obj.p]
+            obj.magnitude = float(np.max(np.abs(np.array(pts))))
 
     def intersect(self, o, d) -> Hit | None:
-        """Closest hit with t > tmin (d unit)."""
-        best = None
+        """Closest hit with t > 0 (d unit)."""
+        best, best_obj = None, None
         for obj in self.objects:
-            h = obj.intersect(o, d, self.tmin)
+            h = obj.intersect(o, d, 0.0)
             if h is not None and (best is None or h.t < best.t):
-                best = h
+                best, best_obj = h, obj
+        if best is not None:
+            best.obj = best_obj
+            best.mag = (float(np.max(np.abs(best.point))) + float(np.max(np.abs(o))) + best.t
+                        + best_obj.magnitude)  # fmt: skip
         return best
+
+    def offset_of(self, hit: Hit) -> float:
+        """How far rays leaving ``hit`` start off its surface (module docstring)."""
+        return OFFSET_REL * hit.mag
 
     def spawn(self, hit: Hit, d) -> np.ndarray:
         """Origin of a secondary/shadow ray leaving ``hit`` in direction d."""
         side = 1.0 if dot(hit.geo_normal, d) >= 0.0 else -1.0
-        return hit.point + (side * self.offset) * hit.geo_normal
+        return hit.point + (side * self.offset_of(hit)) * hit.geo_normal
 
     def in_shadow(self, hit: Hit, light_pos) -> bool:
         to_light = light_pos - hit.point

@@ -7,7 +7,7 @@ reference formulas of tracer/geometry/*.py operation for operation; it also runs
 fused with its shadow rays (NativeHits.shade, which tracer/shading.py calls).
 
 Primitive ids: a ray's ``origin`` names the surface it leaves so that the stage never reports
-that surface again on its outer side: spheres ``[0, S)``, cones ``[S, S + C)``, non-convex
+that surface again on its outer side (a triangle: on either side): spheres ``[0, S)``, cones ``[S, S + C)``, non-convex
 polygons ``[S + C, A)``, exact triangles ``A + f``; ``-1`` for none (eye rays, and rays leaving a
 plane, which a ray leaving it can never meet again).
 """
@@ -50,6 +50,10 @@ class Primitives:
     polys: Polygons  # non-convex polygons
     poly_vertices: list = field(default_factory=list)  # their (m, 3) vertex arrays (bounds)
     poly_mat: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # True: the triangles are float64 user geometry (Möller-Trumbore from the float64 ray), for
+    # scenes whose smallest objects float32 cannot resolve (tracer/world.py); False: Embree's
+    # float32 triangles, refined in float64 on their plane
+    tri_float64: bool = False
 
     @property
     def n_triangles(self) -> int:

@@ -7,7 +7,7 @@ import weakref
 import numpy as np
 
 from .native.hits import ShadingTable
-from .spawn import SHADOW_BIAS, SPAWN_EPS, spawn
+from .spawn import SHADOW_BIAS, spawn
 from .surfaces import Surface
 from .vec import dot, keep, take
 from .world import World
@@ -47,7 +47,7 @@ def local(
         m = world.materials
         table = _tables[world] = ShadingTable(
             m.ka, m.kd, m.ks, m.shininess, world.ambient, world.light_pos, world.light_color,
-            SPAWN_EPS, 1.0 - SHADOW_BIAS,
+            1.0 - SHADOW_BIAS,
         )  # fmt: skip
     return world.hits.shade(table, s, n, d, color, stats)
 
@@ -78,7 +78,8 @@ def local_arrays(
     lv_all = np.concatenate([lv for _, _, lv, _ in segs])
     rows_all = np.concatenate([rows for _, rows, _, _ in segs])
     light = np.concatenate([np.full(rows.size, j) for j, rows, _, _ in segs])
-    origin, outward = spawn(take(s.p, rows_all), take(s.ng, rows_all), lv_all)
+    origin, outward = spawn(take(s.p, rows_all), take(s.ng, rows_all), lv_all,
+                            s.off.take(rows_all))  # fmt: skip
     # the shadow segment runs from the offset origin to the light itself
     reach = world.light_pos.take(light, axis=0) - origin
     reach_d = np.sqrt(dot(reach, reach))

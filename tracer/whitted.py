@@ -19,7 +19,7 @@ import numpy as np
 from . import shading
 from .spawn import spawn
 from .surfaces import surfaces
-from .vec import dot, take
+from .vec import dot, normalize, take
 from .world import World
 
 RAY_KINDS = ("eye", "shadow", "reflected", "refracted")
@@ -86,9 +86,11 @@ def trace(
         td, _ = shading.refract(dt, nt, np.where(entering, 1.0 / ior, ior))
         stats["reflected"] += refl.size
         stats["refracted"] += refr.size
-        new_d = np.concatenate([rd, td])
+        # unit to the last bit: the tests take d to be unit, and the drift of |d| over bounces
+        # would move hit points off their surfaces by as much (tracer/spawn.py)
+        new_d = normalize(np.concatenate([rd, td]))
         both = np.concatenate([refl, refr])
-        o, outward = spawn(take(s.p, both), take(s.ng, both), new_d)
+        o, outward = spawn(take(s.p, both), take(s.ng, both), new_d, s.off.take(both))
         d = new_d
         weight = np.concatenate([w.take(refl) * kr.take(refl), w.take(refr) * kt.take(refr)])
         sample = srow.take(both)

@@ -2,9 +2,16 @@
 
 Normalised space: x' = (x − centre) / scale, with the centre and half-size of the bounding box of
 the finite geometry. Everything Embree (float32) sees is then O(1) whatever the scene's scale or
-translation, so one set of relative epsilons serves scenes from 1e-4 to 1e6 wide and placed 1e5
-from the origin. Shading is invariant under this map except the checker, which is evaluated at the
+translation. Shading is invariant under this map except the checker, which is evaluated at the
 world-space point.
+
+Precision does not come from this one space: spheres, cones, planes and polygons are tested in
+float64 from the float64 ray, and rays leave each hit by an offset from that hit's own error
+(tracer/spawn.py). Triangles are Embree's float32 ones where every object of the scene is at
+least F32_FEATURE of its normalised magnitude across (then float32's rounding, and the offset
+SPAWN_EPS that clears it, are far below every object); in a scene with a smaller object (a
+0.3-wide scene on a planet of radius 1e7, a 1e-4 object beside a 1e3 one) every triangle is
+float64 user geometry instead (`Primitives.tri_float64`), exact and offset like the rest.
 """
 
 from __future__ import annotations
@@ -19,7 +26,21 @@ from .hits import Primitives
 from .loaders.meshes import object_arrays
 from .native.hits import NativeHits
 from .scene import Scene
-from .vec import normalize
+from .vec import max_abs, normalize
+
+# Embree's float32 triangles serve a scene whose every object is at least this wide, relative to
+# max(1, its normalised magnitude): float32 rounds at 6e-8 of that, the float32 spawn offset is
+# 2e-5 of it (tracer/spawn.py), 0.2 % of such an object. The SPD scenes' smallest objects are
+# 0.012 (balls_s4's spheres) and up.
+F32_FEATURE = 1e-2
+
+
+def _feature(lo: np.ndarray, hi: np.ndarray) -> float:
+    """The smallest (extent / max(1, magnitude)) of objects with normalised bounds lo, hi (k, 3)."""
+    if len(lo) == 0:
+        return np.inf
+    extent = (hi - lo).max(axis=1)
+    return float((extent / np.maximum(1.0, np.maximum(max_abs(lo), max_abs(hi)))).min())
 
 
 @dataclass
@@ -165,6 +186,9 @@ class World:
         # spheres and cones
         sc, sr = loc(spheres[0]), spheres[1] / self.scale
         cb, ca = loc(cones[0]), loc(cones[2])
+        rr = np.maximum(cones[1], cones[3])[:, None] / self.scale
+        feature = min(_feature(sc - sr[:, None], sc + sr[:, None]),
+                      _feature(np.minimum(cb, ca) - rr, np.maximum(cb, ca) + rr))  # fmt: skip
         axis = ca - cb
         ch = np.linalg.norm(axis, axis=1)
         axis = axis / np.where(ch > 0, ch, 1.0)[:, None]
@@ -192,6 +216,7 @@ class World:
             if m_count < 3 or not ids:
                 continue
             batch = loc(np.stack([polys[i][0] for i in ids]))
+            feature = min(feature, _feature(batch.min(axis=1), batch.max(axis=1)))
             mats = np.array([polys[i][1] for i in ids], np.int64)
             convex = convex_mask(batch, newell_normals(batch))
             fan = np.stack([np.zeros(m_count - 2, int), np.arange(1, m_count - 1),
@@ -210,6 +235,8 @@ class World:
         for entry in tris:
             v, f, vn, m = entry[:4]
             v = v if len(entry) == 5 else loc(v)  # fans are already local
+            if len(entry) == 4 and len(v):  # a mesh object (fans were counted as polygons)
+                feature = min(feature, _feature(v.min(axis=0)[None], v.max(axis=0)[None]))
             corners = v[f]
             ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
             area = np.linalg.norm(ng, axis=1)
@@ -229,5 +256,5 @@ class World:
         return Primitives(
             pp, pn, plane_mat, corners, tri_ng, tri_vn, tri_mat, sc, sr, spheres[2], cb, axis,
             ch, r0, slope, cones[4], Polygons.build(concave), concave,
-            np.array(concave_mat, np.int64),
+            np.array(concave_mat, np.int64), feature < F32_FEATURE,
         )  # fmt: skip

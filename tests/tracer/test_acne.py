@@ -14,8 +14,10 @@ import trimesh
 from scenes import one_scene, transformed
 from tracer.hits import MISS, SPHERE, TRIANGLE
 from tracer.loading import load_scene
+from tracer.spawn import offsets
 from tracer.spawn import spawn as spawn_rays
 from tracer.surfaces import surfaces
+from tracer.vec import max_abs
 from tracer.world import World
 
 N = 2000  # rays shot at each primitive
@@ -73,7 +75,7 @@ def spawn(world: World, s, toward_n: np.ndarray, rng):
     """Random unit directions on the side of toward_n, and their offset origins."""
     w = unit(rng.normal(size=toward_n.shape))
     w = w * np.where(dot(w, toward_n) < 0.0, -1.0, 1.0)[:, None]
-    return spawn_rays(s.p, s.ng, w)[0], w
+    return spawn_rays(s.p, s.ng, w, s.off)[0], w
 
 
 def assert_escapes(world: World, o, d, origin) -> None:
@@ -156,9 +158,15 @@ def test_contact_shadow_under_a_resting_sphere(scale, shift):
     xz = np.array([[0.01, 0], [0, -0.01], [-0.00707, 0.00707], [1.5, 0]])
     p_w = np.array([shift, -shift, shift]) + scale * np.insert(xz, 1, 0.0, axis=1)
     light_w = p_w + [0.0, 3.0 * scale, 0.0]
-    p, light = world.to_local(p_w), world.to_local(light_w)
-    up = np.tile([0.0, 1.0, 0.0], (len(p), 1))
-    o = spawn_rays(p, up, up)[0]
+    light = world.to_local(light_w)
+    up = np.tile([0.0, 1.0, 0.0], (len(p_w), 1))
+    # the offsets the tracer gives these floor points found by rays from 0.5·r straight above
+    # (the plane's hits: tracer/surfaces.py)
+    p = world.to_local(p_w)
+    above = world.to_local(p_w + [0.0, 0.5 * scale, 0.0])
+    size = max_abs(world.prims.plane_point[:1]).repeat(len(p))
+    off = offsets(above, np.full(len(p), 0.5 * scale / world.scale), p, size)
+    o = spawn_rays(p, up, up, off)[0]
     dist = np.linalg.norm(light - o, axis=1)
     blocked = world.hits.occluded(o, up, dist, np.full(len(p), -1))
     np.testing.assert_array_equal(blocked, [True, True, True, False])

@@ -144,7 +144,7 @@ def test_every_hit_and_shadow_is_the_brute_force_answer():
     s = surfaces(prims, want, rows, o[rows], d[rows])
     nd = rng.normal(size=(rows.size, 3))
     nd /= np.linalg.norm(nd, axis=1)[:, None]
-    so, outward = spawn(s.p, s.ng, nd)
+    so, outward = spawn(s.p, s.ng, nd, s.off)
     assert 0.3 < outward.mean() < 0.7
     same_hits(stage.closest(so, nd, s.prim, outward),
               hits_oracle.closest(prims, so, nd, s.prim, outward), prims, so, nd)  # fmt: skip
@@ -174,7 +174,7 @@ def test_spd_eye_rays_and_their_reflections_are_the_brute_force_answer(name):
     s = surfaces(world.prims, want, rows, o[rows], d[rows])
     nf = s.ns * np.where((s.ns * d[rows]).sum(axis=1) > 0.0, -1.0, 1.0)[:, None]
     rd = shading.reflect(d[rows], nf)
-    so, outward = spawn(s.p, s.ng, rd)
+    so, outward = spawn(s.p, s.ng, rd, s.off)
     want = hits_oracle.closest(world.prims, so, rd, s.prim, outward)
     same_hits(world.hits.closest(so, rd, s.prim, outward), want, world.prims, so, rd)
 
@@ -319,7 +319,7 @@ def test_a_ray_spawned_from_a_hit_never_meets_its_own_surface_again(shape, log_s
     assert h.kind[0] != MISS  # the ray passes through the primitive
     s = surfaces(world.prims, h, np.array([0]), o, d)
     w = np.array(out, float)[None, :] / np.linalg.norm(out)
-    so, outward = spawn(s.p, s.ng, w)
+    so, outward = spawn(s.p, s.ng, w, s.off)
     h2 = world.hits.closest(so, w, s.prim, outward)
     if outward[0] or flat is not None:
         assert h2.kind[0] == MISS, (h2.kind, h2.t)

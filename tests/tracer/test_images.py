@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 import reference_tracer
 
-from scenes import feature_scene, transformed
+from scenes import feature_scene, tracer_offsets, transformed
 from tracer.loading import load_scene
 from tracer.parallel import render_parallel
 from tracer.render import render_image, render_tile
-from tracer.spawn import SPAWN_EPS
 from tracer.world import World
 
 
@@ -25,13 +24,14 @@ def image(doc):
 
 
 @pytest.mark.parametrize("depth", [0, 1, 2, 5])
-def test_matches_float64_reference(doc, depth, monkeypatch):
-    """Same spawn offset as ours (SPAWN_EPS of the half-size = SPAWN_EPS/2 of the full size): the
-    only differences left are float32 output rounding (≤ 6e-8 relative) and Embree's float32
-    triangle traversal, which is refined in float64. 1e-6 absolute covers that with margin."""
-    monkeypatch.setattr(reference_tracer, "OFFSET_REL", SPAWN_EPS / 2)
+def test_matches_float64_reference(doc, depth):
+    """The same spawn offsets as ours (scenes.tracer_offsets: the float32 rule on the triangle,
+    per-hit float64 ones elsewhere): the only differences left are float32 output rounding
+    (≤ 6e-8 relative) and Embree's float32 triangle traversal, which is refined in float64.
+    1e-6 absolute covers that with margin."""
     doc = {**doc, "image": {**doc["image"], "max_depth": depth}}
-    ref = reference_tracer.reference_render(doc)
+    with tracer_offsets(doc):
+        ref = reference_tracer.reference_render(doc)
     img = render_image(World(load_scene(doc)), tile_size=16)
     assert np.isfinite(img).all()
     np.testing.assert_allclose(img, ref, rtol=0, atol=1e-6)

@@ -2,7 +2,7 @@
 
 Each case renders a small scene with the tracer (16x16 tiles) and, where
 tests/reference_tracer.py supports it, with the oracle (float64, one ray at a time, the same spawn
-offset as the tracer: OFFSET_REL = SPAWN_EPS / 2, as tests/tracer/test_images.py does). Every
+offsets as the tracer: scenes.tracer_offsets, as tests/tracer/test_images.py does). Every
 render asserts that no pixel is NaN or infinite.
 
 Tolerances: ``ATOL`` = 1e-6 where the tracer and the oracle take the same decisions (the float32
@@ -21,21 +21,14 @@ import pytest
 import reference_tracer
 import trimesh
 
-from scenes import one_scene, transformed
+from scenes import one_scene, tracer_offsets, transformed
 from tracer.hits import CONE, MISS, POLYGON, SPHERE, TRIANGLE
 from tracer.loading import load_scene
 from tracer.render import render_image
 from tracer.scene import SceneError
-from tracer.spawn import SPAWN_EPS
 from tracer.world import World
 
 ATOL = 1e-6  # tracer vs float64 oracle where both take the same decisions (module docstring)
-
-
-@pytest.fixture(autouse=True)
-def same_offset(monkeypatch):
-    """The oracle spawns secondary rays as far off the surface as the tracer does."""
-    monkeypatch.setattr(reference_tracer, "OFFSET_REL", SPAWN_EPS / 2)
 
 
 def render(doc: dict, tile: int = 16) -> np.ndarray:
@@ -46,8 +39,10 @@ def render(doc: dict, tile: int = 16) -> np.ndarray:
 
 
 def oracle(doc: dict) -> np.ndarray:
-    """The float64 oracle's image (h, w, 3); asserts every pixel is finite."""
-    ref = reference_tracer.reference_render(doc)
+    """The float64 oracle's image (h, w, 3), spawning as the tracer does (scenes.tracer_offsets);
+    asserts every pixel is finite."""
+    with tracer_offsets(doc):
+        ref = reference_tracer.reference_render(doc)
     assert np.isfinite(ref).all()
     return ref
 
@@ -572,12 +567,7 @@ def contact_doc() -> dict:
 
 @pytest.fixture(scope="module")
 def contact_oracle() -> np.ndarray:
-    mp = pytest.MonkeyPatch()
-    mp.setattr(reference_tracer, "OFFSET_REL", SPAWN_EPS / 2)
-    try:
-        return oracle(contact_doc())
-    finally:
-        mp.undo()
+    return oracle(contact_doc())
 
 
 @pytest.mark.parametrize(

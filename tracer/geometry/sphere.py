@@ -37,5 +37,10 @@ def intersect(
 
 
 def normal(center: np.ndarray, radius: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Outward unit normal (p − center) / radius, (k, 3)."""
-    return (p - center) / radius[:, None]
+    """Outward unit normal (p − center) / |p − center|, (k, 3). Divided by its own length, not
+    by the radius: a hit point off the sphere by its rounding would otherwise give a normal
+    longer or shorter than 1 by as much, a reflected direction as far from unit, and (the
+    intersection tests take d to be unit) the next hit further off: inside a mirror sphere that
+    grew ×13 a bounce, to 2e-9 of the radius after six (measured)."""
+    v = p - center
+    return v / np.sqrt(dot(v, v))[:, None]

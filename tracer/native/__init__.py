@@ -46,7 +46,7 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.rf_closest.restype = i64
     lib.rf_occluded.argtypes = [vp, i64, vp, vp, vp, vp, vp, vp]
     lib.rf_occluded.restype = i64
-    lib.rf_local.argtypes = [vp, vp, i64, vp, vp, vp, vp, vp, vp, vp, vp, vp]
+    lib.rf_local.argtypes = [vp, vp, i64, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
     lib.rf_local.restype = i64
     lib.rf_embree_version.argtypes = []
     lib.rf_embree_version.restype = i64

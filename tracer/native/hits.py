@@ -1,7 +1,8 @@
 """The hits stage (tracer/hits.py's interface) answered by the compiled kernel (kernel.c).
 
-One Embree 4 scene holds the exact triangles and every sphere, cone and non-convex polygon as
-user geometry, intersected in float64 by the operations of tracer/geometry/*.py in the same
+One Embree 4 scene holds the exact triangles (Embree's float32 ones, or float64 user geometry
+where the scene needs it: Primitives.tri_float64) and every sphere, cone and non-convex polygon
+as user geometry, intersected in float64 by the operations of tracer/geometry/*.py in the same
 order; triangle hits are refined in float64 on the triangle's plane; planes (a handful of
 infinite surfaces) are tested in C before Embree. The kernel also runs local shading fused, its
 shadow rays cast from C (`NativeHits.shade`), from the tables tracer/shading.py builds with
@@ -28,14 +29,15 @@ class _Tables(ctypes.Structure):
     """kernel.c's Tables, field for field."""
 
     _fields_ = [
-        (name, ctypes.c_int64) for name in ("n_plane", "n_tri", "n_sph", "n_cone", "n_poly")
+        (name, ctypes.c_int64)
+        for name in ("n_plane", "n_tri", "n_sph", "n_cone", "n_poly", "tri_float64")
     ] + [
         (name, ctypes.c_void_p)
         for name in (
             "plane_p", "plane_n", "tri_v0", "tri_ng", "tri_vertices", "sph_c", "sph_r",
             "cone_b", "cone_a", "cone_h", "cone_r0", "cone_s", "poly_n", "poly_p", "poly_axes",
             "ua", "va", "ub", "vb", "slab_v0", "slab_h", "slab_n", "slab_base", "slab_start",
-            "slab_edge", "sph_box", "cone_box", "poly_box",
+            "slab_edge", "sph_box", "cone_box", "poly_box", "tri_box", "tri_v1", "tri_v2",
         )
     ]  # fmt: skip
 
@@ -46,8 +48,7 @@ class _Shading(ctypes.Structure):
     _fields_ = [
         (name, ctypes.c_void_p)
         for name in ("ka", "kd", "ks", "shininess", "ambient", "light_pos", "light_color")
-    ] + [("n_lights", ctypes.c_int64), ("spawn_eps", ctypes.c_double),
-         ("shadow_reach", ctypes.c_double)]  # fmt: skip
+    ] + [("n_lights", ctypes.c_int64), ("shadow_reach", ctypes.c_double)]
 
 
 def boxes(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -101,10 +102,12 @@ class NativeHits:
             cone_box=boxes(*cone_boxes(prims.cone_base, prims.cone_axis, prims.cone_height,
                                        prims.cone_r0, prims.cone_slope)),
             poly_box=boxes(plo, phi),
+            tri_box=boxes(prims.tri_corners.min(axis=1), prims.tri_corners.max(axis=1)),
+            tri_v1=f64(prims.tri_corners[:, 1]), tri_v2=f64(prims.tri_corners[:, 2]),
         )  # fmt: skip
         tables = _Tables(
             len(prims.plane_point), prims.n_triangles, prims.n_spheres, prims.n_cones,
-            len(p.edge_count),
+            len(p.edge_count), int(prims.tri_float64),
             **{name: a.ctypes.data for name, a in keep.items()},
         )  # fmt: skip
         self._keep = (keep, tables)  # the kernel points into these arrays
@@ -179,7 +182,7 @@ class NativeHits:
             self._world, ctypes.byref(table.struct), k, c64(s.p).ctypes.data,
             c64(s.ng).ctypes.data, c64(n).ctypes.data, c64(d).ctypes.data,
             c64(color).ctypes.data, i64(s.mat).ctypes.data, i64(s.prim).ctypes.data,
-            out.ctypes.data, ctypes.byref(tests),
+            c64(s.off).ctypes.data, out.ctypes.data, ctypes.byref(tests),
         )  # fmt: skip
         self._count(shadows, tests.value, start)
         stats["shadow"] += shadows
@@ -193,15 +196,15 @@ class NativeHits:
 
 
 class ShadingTable:
-    """kernel.c's Shading for one scene: material columns, ambient, lights, spawn offsets."""
+    """kernel.c's Shading for one scene: material columns, ambient, lights, shadow reach."""
 
     def __init__(self, ka, kd, ks, shininess, ambient, light_pos, light_color,
-                 spawn_eps: float, shadow_reach: float):  # fmt: skip
+                 shadow_reach: float):  # fmt: skip
         self.arrays = [_c64(a) for a in (ka, kd, ks, shininess, ambient,
                                          np.reshape(light_pos, (-1, 3)),
                                          np.reshape(light_color, (-1, 3)))]  # fmt: skip
         self.struct = _Shading(*(a.ctypes.data for a in self.arrays), len(self.arrays[5]),
-                               spawn_eps, shadow_reach)  # fmt: skip
+                               shadow_reach)  # fmt: skip
 
 
 def _c64(a: np.ndarray) -> np.ndarray:

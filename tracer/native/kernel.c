@@ -125,6 +125,7 @@ void rtcSetGeometryBoundsFunction(RTCGeometry geometry, BoundsFn bounds, void *u
 void rtcSetGeometryIntersectFunction(RTCGeometry geometry, IntersectFn intersect);
 void rtcSetGeometryOccludedFunction(RTCGeometry geometry, OccludedFn occluded);
 void rtcSetGeometryIntersectFilterFunction(RTCGeometry geometry, FilterFn filter);
+void rtcSetGeometryOccludedFilterFunction(RTCGeometry geometry, FilterFn filter);
 void rtcCommitGeometry(RTCGeometry geometry);
 unsigned int rtcAttachGeometry(RTCScene scene, RTCGeometry geometry);
 void rtcReleaseGeometry(RTCGeometry geometry);
@@ -136,6 +137,7 @@ enum { MISS = 0, PLANE = 1, TRIANGLE = 2, SPHERE = 3, CONE = 4, POLYGON = 5 };
 
 typedef struct {
     int64_t n_plane, n_tri, n_sph, n_cone, n_poly;
+    int64_t tri_float64;                            /* triangles as float64 user geometry */
     const double *plane_p, *plane_n;                /* (P, 3): point, unit normal */
     const double *tri_v0, *tri_ng;                  /* (T, 3) */
     const float *tri_vertices;                      /* (3T, 3) float32, corner by corner */
@@ -147,6 +149,8 @@ typedef struct {
     const double *slab_v0, *slab_h;                 /* (P,) */
     const int64_t *slab_n, *slab_base, *slab_start, *slab_edge;
     const float *sph_box, *cone_box, *poly_box;     /* (k, 8): lo xyz, 0, hi xyz, 0 (padded) */
+    const float *tri_box;                           /* (T, 8): used when tri_float64 */
+    const double *tri_v1, *tri_v2;                  /* (T, 3): the other two corners */
 } Tables;
 
 typedef struct {
@@ -167,7 +171,7 @@ typedef struct {
     double best;    /* closest: float64 t of the best hit so far; occluded: the segment's end */
     int kind;
     int64_t idx;
-    float u, v;
+    double u, v;
     int64_t tests;  /* exact analytic tests run */
 } Query;
 
@@ -260,9 +264,48 @@ static double polygon_t(const Tables *T, int64_t i, const double *o, const doubl
     return inside ? t : INFINITY;
 }
 
-/* the analytic id of primitive i of a kind (the numpy path's numbering) */
+/* the analytic id of primitive i of a kind (the numpy path's numbering); triangles follow */
 static inline int64_t analytic_id(const Tables *T, int kind, int64_t i) {
-    return kind == SPHERE ? i : kind == CONE ? T->n_sph + i : T->n_sph + T->n_cone + i;
+    return kind == SPHERE ? i : kind == CONE ? T->n_sph + i
+         : kind == POLYGON ? T->n_sph + T->n_cone + i : T->n_sph + T->n_cone + T->n_poly + i;
+}
+
+static inline void cross3(const double *a, const double *b, double *out) {
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* A triangle's float64 t on its plane, as the oracle refines it: (v0 − o)·Ng / (d·Ng); the
+ * fallback where that is not a positive finite number. */
+static inline double triangle_plane_t(const Tables *T, int64_t f, const double *o,
+                                      const double *d, double fallback) {
+    const double *v0 = T->tri_v0 + 3 * f, *ng = T->tri_ng + 3 * f;
+    double w[3] = {v0[0] - o[0], v0[1] - o[1], v0[2] - o[2]};
+    double t = dot3(w, ng) / dot3(d, ng);
+    return (isfinite(t) && t > 0.0) ? t : fallback;
+}
+
+/* Möller-Trumbore in float64 (tracer/geometry/triangle.py, operation for operation) decides the
+ * hit, the plane gives t (as the oracle); inf where it misses. u, v: the barycentrics. */
+static double triangle_t(const Tables *T, int64_t f, const double *o, const double *d,
+                         double *u_out, double *v_out) {
+    const double *v0 = T->tri_v0 + 3 * f, *v1 = T->tri_v1 + 3 * f, *v2 = T->tri_v2 + 3 * f;
+    double e1[3] = {v1[0] - v0[0], v1[1] - v0[1], v1[2] - v0[2]};
+    double e2[3] = {v2[0] - v0[0], v2[1] - v0[1], v2[2] - v0[2]};
+    double p[3], q[3];
+    cross3(d, e2, p);
+    double det = dot3(e1, p);
+    double inv = 1.0 / det;
+    double s[3] = {o[0] - v0[0], o[1] - v0[1], o[2] - v0[2]};
+    double u = dot3(s, p) * inv;
+    cross3(s, e1, q);
+    double v = dot3(d, q) * inv;
+    double t = dot3(e2, q) * inv;
+    if (!(det != 0.0 && u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0)) return INFINITY;
+    *u_out = u;
+    *v_out = v;
+    return triangle_plane_t(T, f, o, d, t);
 }
 
 /* Does a hit (t, kind, idx) beat the query's best? Nearest t; an exact tie (coplanar surfaces)
@@ -283,9 +326,9 @@ static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not
 }
 
 /* A ray leaving a primitive's outer side cannot meet it again (each analytic primitive is convex
- * seen from outside, or flat): its own test is skipped. */
+ * seen from outside, or flat): its own test is skipped. A triangle is flat: on either side. */
 static inline int leaves(const Query *q, int kind, int64_t i) {
-    return q->outward && q->origin == analytic_id(&q->w->t, kind, i);
+    return q->origin == analytic_id(&q->w->t, kind, i) && (q->outward || kind == TRIANGLE);
 }
 
 #define ANALYTIC_CALLBACKS(NAME, KIND, TEST)                                                      \
@@ -299,7 +342,7 @@ static inline int leaves(const Query *q, int kind, int64_t i) {
             q->best = t;                                                                         \
             q->kind = KIND;                                                                      \
             q->idx = i;                                                                          \
-            q->u = q->v = 0.0f;                                                                  \
+            q->u = q->v = 0.0;                                                                   \
             a->rayhit->ray.tfar = f32_up(t);                                                     \
             a->rayhit->hit.geomID = a->geomID;                                                   \
             a->rayhit->hit.primID = a->primID;                                                   \
@@ -317,17 +360,48 @@ ANALYTIC_CALLBACKS(sphere, SPHERE, sphere_t)
 ANALYTIC_CALLBACKS(cone, CONE, cone_t)
 ANALYTIC_CALLBACKS(polygon, POLYGON, polygon_t)
 
-/* A triangle candidate (closest queries): its float64 t on the triangle's plane must beat the
- * best so far; Embree's float32 t is kept where the plane gives none. */
+/* Float64 triangles (tri_float64): user geometry with the exact test. */
+static void tri64_intersect(const RTCIntersectFunctionNArguments *a) {
+    Query *q = (Query *)a->context;
+    int64_t f = a->primID;
+    if (!a->valid[0] || leaves(q, TRIANGLE, f)) return;
+    q->tests++;
+    double u = 0.0, v = 0.0;
+    double t = triangle_t(&q->w->t, f, q->o, q->d, &u, &v);
+    if (beats(q, t, TRIANGLE, f)) {
+        q->best = t;
+        q->kind = TRIANGLE;
+        q->idx = f;
+        q->u = u;
+        q->v = v;
+        a->rayhit->ray.tfar = f32_up(t);
+        a->rayhit->hit.geomID = a->geomID;
+        a->rayhit->hit.primID = a->primID;
+    }
+}
+
+static void tri64_occluded(const RTCOccludedFunctionNArguments *a) {
+    Query *q = (Query *)a->context;
+    int64_t f = a->primID;
+    if (!a->valid[0] || leaves(q, TRIANGLE, f)) return;
+    q->tests++;
+    double u, v;
+    if (triangle_t(&q->w->t, f, q->o, q->d, &u, &v) < q->best) a->ray->tfar = -INFINITY;
+}
+
+/* A triangle candidate of Embree's float32 test (closest queries): not the triangle the ray
+ * leaves; its float64 t on the triangle's plane must beat the best so far; Embree's float32 t
+ * is kept where the plane gives none. */
 static void triangle_filter(const RTCFilterFunctionNArguments *a) {
     if (!a->valid[0]) return;
     Query *q = (Query *)a->context;
     const Tables *T = &q->w->t;
     int64_t f = a->hit->primID;
-    const double *v0 = T->tri_v0 + 3 * f, *ng = T->tri_ng + 3 * f;
-    double w[3] = {v0[0] - q->o[0], v0[1] - q->o[1], v0[2] - q->o[2]};
-    double t = dot3(w, ng) / dot3(q->d, ng);
-    if (!(isfinite(t) && t > 0.0)) t = (double)a->ray->tfar;
+    if (leaves(q, TRIANGLE, f)) {
+        a->valid[0] = 0;
+        return;
+    }
+    double t = triangle_plane_t(T, f, q->o, q->d, (double)a->ray->tfar);
     if (beats(q, t, TRIANGLE, f)) {
         q->best = t;
         q->kind = TRIANGLE;
@@ -337,6 +411,17 @@ static void triangle_filter(const RTCFilterFunctionNArguments *a) {
     } else {
         a->valid[0] = 0;
     }
+}
+
+/* The same for shadow rays: not the triangle the ray leaves, and its float64 t short of the
+ * segment's end. */
+static void triangle_occluded_filter(const RTCFilterFunctionNArguments *a) {
+    if (!a->valid[0]) return;
+    Query *q = (Query *)a->context;
+    int64_t f = a->hit->primID;
+    if (leaves(q, TRIANGLE, f) ||
+        !(triangle_plane_t(&q->w->t, f, q->o, q->d, (double)a->ray->tfar) < q->best))
+        a->valid[0] = 0;
 }
 
 /* ---- building -------------------------------------------------------------------------------- */
@@ -367,7 +452,9 @@ World *rf_world_new(const Tables *tables, const char *config) {
     W->scene = rtcNewScene(W->device);
     rtcSetSceneFlags(W->scene, RTC_SCENE_FLAG_ROBUST); /* watertight triangles, as embreex */
     const Tables *T = &W->t;
-    if (T->n_tri) {
+    if (T->n_tri && T->tri_float64) {
+        add_user(W, T->n_tri, T->tri_box, tri64_intersect, tri64_occluded);
+    } else if (T->n_tri) {
         RTCGeometry g = rtcNewGeometry(W->device, RTC_GEOMETRY_TYPE_TRIANGLE);
         float *vb = rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
                                             3 * sizeof(float), (size_t)(3 * T->n_tri));
@@ -378,6 +465,7 @@ World *rf_world_new(const Tables *tables, const char *config) {
             for (int64_t k = 0; k < 3 * T->n_tri; k++) ib[k] = (unsigned int)k;
         }
         rtcSetGeometryIntersectFilterFunction(g, triangle_filter);
+        rtcSetGeometryOccludedFilterFunction(g, triangle_occluded_filter);
         rtcCommitGeometry(g);
         rtcAttachGeometry(W->scene, g);
         rtcReleaseGeometry(g);
@@ -444,7 +532,8 @@ static inline void fill_ray(RTCRay *r, const Query *q, float tfar, int64_t k) {
     r->flags = 0;
 }
 
-static inline float f32_limit(double t) { return t < 3.0e38 ? (float)t : 3.0e38f; }
+/* Embree's tfar for a float64 reach t: rounded up (never cut short), at most 3e38 */
+static inline float f32_limit(double t) { return t < 3.0e38 ? f32_up(t) : 3.0e38f; }
 
 /* Nearest hit of n rays, planes first (the first of equal t wins, as Geometry._planes), into
  * t, kind, idx (inf, MISS, -1 where nothing is hit); u, v for triangle hits (else 0). Returns
@@ -469,7 +558,7 @@ int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
                 q.idx = j;
             }
         }
-        q.u = q.v = 0.0f;
+        q.u = q.v = 0.0;
         fill_ray(&rh.ray, &q, f32_limit(q.best), k);
         rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
         rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
@@ -519,19 +608,19 @@ typedef struct {
     const double *ambient;                  /* (3,) */
     const double *light_pos, *light_color;  /* (L, 3) */
     int64_t n_lights;
-    double spawn_eps, shadow_reach;         /* SPAWN_EPS; 1 - SHADOW_BIAS */
+    double shadow_reach;                    /* 1 - SHADOW_BIAS */
 } Shading;
 
 /* out (k, 3) = ka·C·ambient + Σ over lights, in order, of the unshadowed
  * [kd·C·(N·L) + ks·max(0, R·V)^n]·light, the same operations in the same order as
  * shading.local, shadow rays cast here (the same rays: spawned as shading.spawn, aimed at the
  * light, reach·(1 − SHADOW_BIAS)). n: the shading normal facing the ray d; ng: the geometric
- * normal; prim: the analytic id each point lies on. Returns the number of shadow rays cast;
+ * normal; prim: the analytic id each point lies on; off: its spawn offset (tracer/spawn.py). Returns the number of shadow rays cast;
  * *tests gets the exact analytic tests they ran. (pow is libm's: numpy's `**` may differ from it
  * in the last bit, so this is not bit-identical to the numpy stage's shading.) */
 int64_t rf_local(const World *W, const Shading *S, int64_t k, const double *p, const double *ng,
                  const double *n, const double *d, const double *color, const int64_t *mat,
-                 const int64_t *prim, double *out, int64_t *tests) {
+                 const int64_t *prim, const double *off, double *out, int64_t *tests) {
     Query q;
     int64_t shadows = 0;
     *tests = 0;
@@ -544,8 +633,6 @@ int64_t rf_local(const World *W, const Shading *S, int64_t k, const double *p, c
         for (int c = 0; c < 3; c++) O[c] = (ka * C[c]) * S->ambient[c];
         if (!(kd > 0.0 || ks > 0.0)) continue;
         double ndv = -dot3(N, D);
-        double scale = fmax(fmax(fabs(P[0]), fabs(P[1])), fabs(P[2]));
-        scale = 1.0 > scale ? 1.0 : scale; /* np.maximum(1.0, max_abs(p)) */
         for (int64_t j = 0; j < S->n_lights; j++) {
             const double *LP = S->light_pos + 3 * j, *LC = S->light_color + 3 * j;
             double tl[3] = {LP[0] - P[0], LP[1] - P[1], LP[2] - P[2]};
@@ -554,7 +641,7 @@ int64_t rf_local(const World *W, const Shading *S, int64_t k, const double *p, c
             double nd = dot3(N, lv);
             if (!(nd > 0.0)) continue;
             int outward = dot3(G, lv) >= 0.0;
-            double side = (outward ? S->spawn_eps : -S->spawn_eps) * scale;
+            double side = outward ? off[i] : -off[i];
             double so[3] = {P[0] + side * G[0], P[1] + side * G[1], P[2] + side * G[2]};
             double reach[3] = {LP[0] - so[0], LP[1] - so[1], LP[2] - so[2]};
             double rd = sqrt(dot3(reach, reach));
