@@ -55,7 +55,7 @@ from tracer.render import render_tile  # noqa: E402
 from tracer.scene import Image, Scene, load_scene  # noqa: E402
 from tracer.tiles import tile_grid  # noqa: E402
 from tracer.whitted import RAY_KINDS, new_stats  # noqa: E402
-from tracer.world import SPAWN_EPS, World  # noqa: E402
+from tracer.world import World  # noqa: E402
 
 DEFAULT_SCENES = ["scenes/demo.json", "glass", "shapes"]
 TILE = 64
@@ -225,12 +225,11 @@ def pareto(points: list[tuple[float, float]]) -> list[int]:
 
 
 def oracle_render(doc: dict) -> tuple[np.ndarray, float]:
-    """tests/reference_tracer.py's float64 image of a plain document and its seconds, with the
-    tracer's spawn offset (SPAWN_EPS of the half-size, as tests/test_images.py does)."""
+    """tests/reference_tracer.py's float64 image of a plain document and its seconds (its spawn
+    offsets follow each hit, as the tracer's do: tracer/spawn.py)."""
     sys.path.insert(0, str(ROOT / "tests"))
     import reference_tracer
 
-    reference_tracer.OFFSET_REL = SPAWN_EPS / 2
     t0 = time.perf_counter()
     img = reference_tracer.reference_render(doc)
     return img, time.perf_counter() - t0

@@ -93,10 +93,15 @@ def small_objects(y0: float = Y0) -> list:
     triangle mesh) and a concave polygon standing behind them, all on the floor y = y0."""
     o = [-0.05, y0 + 0.08, -0.28]
     s = 0.08
-    octa = [[o[0] + s, o[1], o[2]], [o[0] - s, o[1], o[2]], [o[0], o[1] + s, o[2]],
-            [o[0], o[1] - s, o[2]], [o[0], o[1], o[2] + s], [o[0], o[1], o[2] - s]]
-    faces = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5],
-             [0, 3, 5]]
+    octa = [
+        [o[0] + s, o[1], o[2]],
+        [o[0] - s, o[1], o[2]],
+        [o[0], o[1] + s, o[2]],
+        [o[0], o[1] - s, o[2]],
+        [o[0], o[1], o[2] + s],
+        [o[0], o[1], o[2] - s],
+    ]
+    faces = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]]
     return [
         {"type": "sphere", "center": [-0.2, y0 + 0.12, 0], "radius": 0.12, "material": "red"},
         {"type": "sphere", "center": [0.15, y0 + 0.1, -0.12], "radius": 0.1, "material": "mirror"},

@@ -7,9 +7,9 @@ reference formulas of tracer/geometry/*.py operation for operation; it also runs
 fused with its shadow rays (NativeHits.shade, which tracer/shading.py calls).
 
 Primitive ids: a ray's ``origin`` names the surface it leaves so that the stage never reports
-that surface again on its outer side (a triangle: on either side): spheres ``[0, S)``, cones ``[S, S + C)``, non-convex
-polygons ``[S + C, A)``, exact triangles ``A + f``; ``-1`` for none (eye rays, and rays leaving a
-plane, which a ray leaving it can never meet again).
+that surface again on its outer side (a triangle: on either side): spheres ``[0, S)``, cones
+``[S, S + C)``, non-convex polygons ``[S + C, A)``, exact triangles ``A + f``; ``-1`` for none
+(eye rays, and rays leaving a plane, which a ray leaving it can never meet again).
 """
 
 from __future__ import annotations

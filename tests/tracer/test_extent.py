@@ -73,18 +73,14 @@ def test_a_tiny_occluder_on_a_planet_casts_its_shadow():
     )  # fmt: skip
     world = World(load_scene(doc))
     xz = np.array([[1e-6, 0], [0, -1e-6], [-7e-7, 7e-7], [1.5e-4, 0]])
-    start = np.insert(xz, 1, 5 * r, axis=1)  # above the small sphere
-    down = np.tile([0.0, -1.0, 0.0], (len(xz), 1))
-    # down the sides of the small sphere onto the planet: offset sideways, aimed at the floor
-    o = world.to_local(start + [[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]])
+    # from above the small sphere, aimed at the floor points: the first three meet its top
+    o = world.to_local(np.insert(xz, 1, 5 * r, axis=1))
     aim = world.to_local(np.insert(xz, 1, 0.0, axis=1)) - o
     aim /= np.linalg.norm(aim, axis=1, keepdims=True)
     h = world.hits.closest(o, aim, np.full(len(xz), -1))
     rows = np.flatnonzero(h.kind != 0)
     s = surfaces(world.prims, h, rows, o[rows], aim[rows])
-    # rays to the planet points under the small sphere meet the small sphere first: take the
-    # planet's points straight from its surface, as hits of rays from below the small sphere's
-    # shadow instead (from the side, grazing in at 1e-3)
+    # the planet's points themselves: hits of rays from the side, 3e-3 away and 1e-9 up
     side = world.to_local(np.insert(xz, 1, 1e-9, axis=1) + [3e-3, 0, 0])
     aim2 = world.to_local(np.insert(xz, 1, 0.0, axis=1)) - side
     aim2 /= np.linalg.norm(aim2, axis=1, keepdims=True)
@@ -139,5 +135,7 @@ def test_float64_triangles_agree_with_the_oracle_bit_for_bit():
     for field in ("t", "kind", "idx"):
         np.testing.assert_array_equal(getattr(k2, field), getattr(w2, field), err_msg=field)
     dist = np.full(len(rows), 0.5 / world.scale)
-    np.testing.assert_array_equal(world.hits.occluded(so, w, dist, s.prim, outward),
-                                  hits_oracle.occluded(world.prims, so, w, dist, s.prim, outward))
+    np.testing.assert_array_equal(
+        world.hits.occluded(so, w, dist, s.prim, outward),
+        hits_oracle.occluded(world.prims, so, w, dist, s.prim, outward),
+    )

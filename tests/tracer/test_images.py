@@ -38,10 +38,11 @@ def test_matches_float64_reference(doc, depth):
 
 
 def test_spawn_offset_changes_almost_nothing(doc, image):
-    """Against the reference's own tiny offset (1e-7 of the scene): the offset moves a secondary
-    ray by at most 1e-5 of the scene, which can only change pixels whose ray tree grazes a
-    silhouette (a few out of 3072 here); every other pixel agrees to 1e-4 (specular powers up to
-    300 amplify the float differences)."""
+    """Against the reference's own offsets (1e-12 of each hit's magnitude, on the triangle too):
+    the tracer's float32 offset off the triangle (2e-5 of the half-size) moves its secondary rays
+    by at most that, which can only change pixels whose ray tree grazes a silhouette (a few out
+    of 3072 here); every other pixel agrees to 1e-4 (specular powers up to 300 amplify the float
+    differences)."""
     ref = reference_tracer.reference_render(doc)
     d = np.abs(image - ref).max(axis=2)
     assert (d > 1e-4).sum() <= 10

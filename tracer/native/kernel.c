@@ -7,7 +7,9 @@
  * in float64 from the float64 ray, by the same formulas, in the same order of IEEE operations, as
  * tracer/geometry/{sphere,cone,polygon}.py (compiled with -ffp-contract=off: no fused multiply-
  * adds). Triangles are found by Embree in float32 and their t is refined in float64 on the
- * triangle's plane, in an intersection filter, so every candidate competes by its float64 t.
+ * triangle's plane, in an intersection filter, so every candidate competes by its float64 t;
+ * in a scene float32 cannot resolve (Tables.tri_float64) they are user geometry too, tested by
+ * Moller-Trumbore in float64 (tracer/geometry/triangle.py).
  * Embree only needs the user primitives' boxes (computed and padded in Python) to be
  * conservative; nothing is stepped over. tests/hits_oracle.py is the brute-force reference.
  *
