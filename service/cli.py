@@ -22,6 +22,7 @@ from .remote import (
     submit,
     write_token_file,
 )
+from .remote_jobs import add_jobs_command, cmd_jobs
 
 SECRETS = ("RAYFARM_ADMIN_TOKEN", "RAYFARM_TOKEN")  # never in a worker's environment
 
@@ -67,6 +68,7 @@ def add_commands(sub) -> None:
     s.add_argument("--priority", type=int)
     s.add_argument("--name")
     add_token_command(sub)
+    add_jobs_command(sub)
 
 
 def redis_url() -> str:
@@ -236,7 +238,7 @@ def cmd_bench(args) -> int:
 
 
 COMMANDS = {"up": cmd_up, "serve": cmd_serve, "worker": cmd_worker, "submit": cmd_submit,
-            "token": cmd_token, "bench": cmd_bench}  # fmt: skip
+            "token": cmd_token, "jobs": cmd_jobs, "bench": cmd_bench}  # fmt: skip
 
 
 def _version() -> str:
