@@ -35,6 +35,12 @@ class Job(BaseModel):
     priority: int
     scene: str = Field(description="the scene's content hash")
     owner: str | None = Field(None, description="the name of the token that submitted it")
+    queued_behind: str | None = Field(
+        None,
+        description="the id of a job ahead in the workers' order (priority, then age) whose "
+        "tiles are taken first: this one gets no new tile until they are (its eta_s is null "
+        "then); 'another job' when that job is another user's",
+    )
 
 
 class JobTiles(BaseModel):
@@ -128,8 +134,9 @@ def eta_seconds(rec: dict[str, Any], now: float) -> float | None:
     return max(0.0, (total - done) * max(0.0, now - started) / done)
 
 
-def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
-    """A Queue.job record as the API's Job JSON."""
+def job_view(rec: dict[str, Any], now: float | None = None,
+             behind: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """A Queue.job record as the API's Job JSON; `behind`: the job it is queued behind."""
     now = time.time() if now is None else now
     total = rec["tiles_total"]
     return {
@@ -139,7 +146,7 @@ def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
         "tiles_total": total,
         "tiles_done": rec["tiles_done"],
         "progress": rec["tiles_done"] / total if total else 0.0,
-        "eta_s": eta_seconds(rec, now),
+        "eta_s": None if behind else eta_seconds(rec, now),
         "created_at": iso(rec["created_at"]),
         "started_at": iso(rec["started_at"]),
         "finished_at": iso(rec["finished_at"]),
@@ -151,6 +158,7 @@ def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
         "priority": rec["priority"],
         "scene": rec["scene"],
         "owner": rec.get("owner") or None,
+        "queued_behind": behind,
     }
 
 

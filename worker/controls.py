@@ -83,6 +83,31 @@ class JobControls:
             self.q.reconcile(job)  # the first batch at once; the assembler's pass does the rest
         return status
 
+    def waiting(self, limit: int = 200) -> dict[str, str]:
+        """job → the job it is queued behind: a live job with tiles no worker has taken, while
+        a job ahead of it in the workers' order (priority, then age) has such tiles too, gets
+        no new tile until that one's are all taken. Looks at the first `limit` live jobs."""
+        jobs = self.q.active_jobs(limit=limit)
+        if len(jobs) < 2:
+            return {}
+        p = self.r.pipeline(transaction=False)
+        for j in jobs:
+            p.xlen(k_tiles(j))
+            p.xpending(k_tiles(j), GROUP)
+        replies = p.execute(raise_on_error=False)
+        out, ahead = {}, None
+        for i, j in enumerate(jobs):
+            length, pending = replies[2 * i], replies[2 * i + 1]
+            if isinstance(length, Exception) or isinstance(pending, Exception):
+                continue
+            if int(length) - int(pending["pending"]) <= 0:
+                continue  # nothing left to take: it waits for nobody, holds nobody back
+            if ahead is None:
+                ahead = j
+            else:
+                out[j] = ahead
+        return out
+
     # -- workers --------------------------------------------------------------------------------
     def drain(self, worker: str) -> str | None:
         """Ask a live worker to stop after its current tile: "draining", "gone" (known but not

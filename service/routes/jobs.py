@@ -186,23 +186,33 @@ async def create_job(
 @router.get("/jobs", response_model=list[Job], summary="The jobs, newest first")
 def list_jobs(
     queue: QueueDep,
+    controls: ControlsDep,
     principal: PrincipalDep,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> list[dict]:
     """A user's own jobs; every job for an admin."""
     owner = None if principal.admin else principal.name
+    waiting = controls.waiting()
     out = []
     for job in queue.job_ids(offset=offset, limit=limit, owner=owner):
         rec = queue.job(job)
         if rec is not None:  # deleted between the two reads
-            out.append(job_view(rec))
+            out.append(job_view(rec, behind=_shown(queue, waiting.get(job), principal)))
     return out
 
 
+def _shown(queue, blocker: str | None, principal) -> str | None:
+    """The blocking job's id, if the principal may see it; else just that there is one."""
+    if blocker is None or principal.admin or queue.job_owner(blocker) == principal.name:
+        return blocker
+    return "another job"
+
+
 @router.get("/jobs/{job_id}", response_model=Job, responses={404: ERRORS[404]})
-def get_job(job_id: str, queue: QueueDep, principal: PrincipalDep) -> dict:
-    return job_view(owned_job(queue, job_id, principal))
+def get_job(job_id: str, queue: QueueDep, controls: ControlsDep, principal: PrincipalDep) -> dict:
+    rec = owned_job(queue, job_id, principal)
+    return job_view(rec, behind=_shown(queue, controls.waiting().get(job_id), principal))
 
 
 @router.get(

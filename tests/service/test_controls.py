@@ -169,3 +169,24 @@ def test_another_users_job_cannot_be_operated(api, farm):
             assert r.status_code == 404, (method, path, r.text)
         assert other.get(f"/api/v1/jobs/{job}/tiles", params={"detail": "true"}).status_code == 404
     assert status(api, job)["status"] == "queued" and status(api, job)["priority"] == 0
+
+
+def test_a_job_pushed_aside_says_what_it_is_queued_behind(api, farm, queue):
+    low = submit(api, feature_scene(32, 24), priority=0)["id"]
+    assert status(api, low)["queued_behind"] is None  # alone: nobody ahead
+    high = submit(api, feature_scene(32, 24), priority=5)["id"]
+    rec = status(api, low)
+    assert rec["queued_behind"] == high and rec["eta_s"] is None
+    assert status(api, high)["queued_behind"] is None
+    listed = {j["id"]: j["queued_behind"] for j in api.get("/api/v1/jobs").json()}
+    assert listed == {low: high, high: None}
+    api.post(f"/api/v1/jobs/{high}/pause")  # out of the workers' way
+    assert status(api, low)["queued_behind"] is None
+    api.post(f"/api/v1/jobs/{high}/resume")
+    server, _ = farm
+    with server.client(token=server.user_token("carol")) as carol:
+        mine = submit(carol, feature_scene(32, 24), priority=-1)["id"]
+        assert carol.get(f"/api/v1/jobs/{mine}").json()["queued_behind"] == "another job"
+    while (t := queue.take_new("w", [high])) is not None:  # every tile of high taken
+        del t
+    assert status(api, low)["queued_behind"] is None  # nothing left ahead to take
