@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 
 import httpx
 import numpy as np
@@ -245,6 +244,7 @@ def test_unknown_job_is_404_with_a_message(api):
 def test_farm_events_stream_job_status_changes(api, farm):
     server, _ = farm
     got: list = []
+    started = threading.Event()
 
     def read():
         with httpx.stream(
@@ -252,6 +252,8 @@ def test_farm_events_stream_job_status_changes(api, farm):
         ) as r:
             lines = r.iter_lines()
             for line in lines:
+                if line.startswith("retry:"):  # sent once the stream's "now" is fixed
+                    started.set()
                 if line.startswith("data:"):
                     got.append(json.loads(line[5:]))
                     if got[-1]["status"] == "cancelled":
@@ -259,7 +261,7 @@ def test_farm_events_stream_job_status_changes(api, farm):
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    time.sleep(0.3)  # the stream starts from "now"
+    assert started.wait(DEADLINE_S)  # the stream starts from "now": submit after that
     job = submit(api, feature_scene(16, 16))
     api.post(f"/api/v1/jobs/{job['id']}/cancel")
     reader.join(DEADLINE_S)
