@@ -9,7 +9,7 @@ OUT ?= out
 
 # pip install -e also compiles the hits stage (setup.py: tracer/native/kernel.c -> _kernel.so, in
 # place; it fails naming the fix where there is no C compiler), so a kernel.c edit reinstalls.
-$(STAMP): pyproject.toml setup.py tracer/native/kernel.c
+$(STAMP): pyproject.toml setup.py tracer/native/kernel.c tracer/native/embree4.h
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev]'

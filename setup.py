@@ -6,8 +6,9 @@ the C compiler itself, with the exact flags below (not Python's own CFLAGS: -ffp
 what keeps the images bit-identical to the float64 reference), and linked without libembree4:
 its rtc* symbols stay undefined, and tracer/native loads the libembree4 of the embreex wheel with
 RTLD_GLOBAL before it, so the build needs neither embreex nor Embree's headers (kernel.c declares
-the part of Embree 4's C API it calls). A second, generated unit records kernel.c's SHA-256, so
-that a source tree whose kernel.c changed after the build says so instead of running stale code.
+the part of Embree 4's C API it calls, in embree4.h). A second, generated unit records the
+sources' SHA-256 (kernel.c and embree4.h), so that a source tree whose kernel changed after the
+build says so instead of running stale code.
 
 The compiler is $CC, else cc, else gcc; with none, the install fails with the command that fixes
 it. Everything else about the project is in pyproject.toml.
@@ -30,6 +31,7 @@ from setuptools.command.build_ext import build_ext
 from setuptools.errors import CompileError, PlatformError
 
 KERNEL = "tracer/native/kernel.c"
+HEADER = "tracer/native/embree4.h"  # kernel.c's declarations of Embree's API (#include)
 # -ffp-contract=off: no fused multiply-adds, so the float64 tests round exactly as numpy's
 CFLAGS = ["-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno"]
 FIX = (
@@ -72,7 +74,8 @@ class BuildKernel(build_ext):
                 f"not {sys.platform}"
             )
         source = Path(ext.sources[0])
-        digest = hashlib.sha256(source.read_bytes()).hexdigest()
+        # the sources' SHA-256 (kernel.c, then embree4.h), as tracer/native.source_digest()
+        digest = hashlib.sha256(source.read_bytes() + Path(HEADER).read_bytes()).hexdigest()
         stamp = Path(self.build_temp) / "kernel_sha256.c"
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(f'const char rf_kernel_sha256[] = "{digest}";\n')
@@ -100,7 +103,7 @@ BUILD_BASE = tempfile.mkdtemp(prefix="rayfarm-build-")
 atexit.register(shutil.rmtree, BUILD_BASE, ignore_errors=True)
 
 setup(
-    ext_modules=[Extension("tracer.native._kernel", sources=[KERNEL])],
+    ext_modules=[Extension("tracer.native._kernel", sources=[KERNEL], depends=[HEADER])],
     cmdclass={"build_ext": BuildKernel},
     options={"build": {"build_base": BUILD_BASE}},
 )

@@ -105,11 +105,26 @@ def test_no_import_cycle_and_the_tracer_stands_alone():
     assert not [(m, d) for m, deps in reach.items() for d in deps if not d.startswith("tracer")]
 
 
-def test_no_python_file_over_600_lines():
+SOURCE_SUFFIXES = (".py", ".js", ".c", ".h", ".lua", ".css", ".html")
+
+
+def source_files() -> list[Path]:
+    """Every source file of the checkout (tests, bench and the dashboard's too), not .venv."""
+    skip = {".venv", ".git", "build", "node_modules", "artifacts"}
+    return [p for p in sorted(ROOT.rglob("*")) if p.suffix in SOURCE_SUFFIXES and p.is_file()
+            and not skip.intersection(p.relative_to(ROOT).parts)]  # fmt: skip
+
+
+def test_no_source_file_over_600_lines():
+    """The package modules, and the tests, benchmarks, kernel, scripts and dashboard too."""
+    files = source_files()
+    assert {p.relative_to(ROOT).as_posix() for p in files} >= {
+        "tracer/native/kernel.c", "service/dashboard/jobview.js", "tests/conftest.py",
+        "worker/lua/commit.lua"}  # fmt: skip
     long = {
         str(p.relative_to(ROOT)): n
-        for p in modules().values()
-        if (n := len(p.read_text(encoding="utf-8").splitlines())) > MAX_LINES
+        for p in files
+        if (n := len(p.read_text(encoding="utf-8", errors="replace").splitlines())) > MAX_LINES
     }
     assert long == {}
 

@@ -42,7 +42,8 @@ def test_installed_kernel_loads_with_embree_4():
     assert native.describe() == f"native kernel _kernel.so, Embree {v}"
     # built from this kernel.c (the source tree's, or the copy the wheel ships beside it)
     built = (ctypes.c_char * 65).in_dll(lib, "rf_kernel_sha256").value.decode()
-    assert built == hashlib.sha256(native.SOURCE.read_bytes()).hexdigest()
+    want = native.SOURCE.read_bytes() + native.HEADER.read_bytes()
+    assert built == native.source_digest() == hashlib.sha256(want).hexdigest()
 
 
 def test_load_is_one_library_across_threads(monkeypatch):
@@ -98,6 +99,7 @@ def _build_tree(tmp_path: Path) -> Path:
     for name in ("setup.py", "pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, tree / name)
     shutil.copy(native.SOURCE, tree / "tracer" / "native" / "kernel.c")
+    shutil.copy(native.HEADER, tree / "tracer" / "native" / "embree4.h")
     return tree
 
 

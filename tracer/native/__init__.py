@@ -16,6 +16,7 @@ import threading
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("kernel.c")
+HEADER = Path(__file__).with_name("embree4.h")  # kernel.c's #include
 LIBRARY = Path(__file__).with_name("_kernel.so")
 REBUILD = "reinstall rayfarm with a C compiler present (pip install -e . in a source tree, or make)"
 
@@ -56,16 +57,21 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
+def source_digest() -> str:
+    """SHA-256 of the kernel's sources, kernel.c then embree4.h (setup.py records the same)."""
+    return hashlib.sha256(SOURCE.read_bytes() + HEADER.read_bytes()).hexdigest()
+
+
 def _check_fresh(lib: ctypes.CDLL) -> None:
     """Where kernel.c sits beside the library (a source tree, or the copy a wheel ships), the
     library must have been built from it."""
-    if not SOURCE.exists():
+    if not (SOURCE.exists() and HEADER.exists()):
         return
     try:
         built = (ctypes.c_char * 65).in_dll(lib, "rf_kernel_sha256").value.decode()
     except ValueError:  # a library from before the build recorded its source
         built = "unknown"
-    if built != hashlib.sha256(SOURCE.read_bytes()).hexdigest():
+    if built != source_digest():
         raise RuntimeError(f"{LIBRARY} was built from another {SOURCE.name}: {REBUILD}")
 
 
