@@ -64,6 +64,9 @@ class TileDetail(BaseModel):
 
 class JobTilesDetail(JobTiles):
     tiles: list[TileDetail]
+    blocked_workers: list[str] = Field(
+        [], description="workers kept off the job: 3 of its tiles raised on each (a retry "
+        "clears it)")  # fmt: skip
 
 
 class JobPatch(BaseModel):

@@ -28,9 +28,11 @@ from .keys import (
     K_FINISHED,
     K_WORKERS,
     k_alive,
+    k_blocked,
     k_done,
     k_errors,
     k_events,
+    k_fails,
     k_job,
     k_scan,
     k_seen,
@@ -77,7 +79,7 @@ class JobControls:
     def retry(self, job: str) -> str:
         """A failed job live again (the reconciler queues its missing tiles). The status after."""
         keys = [k_job(job), k_tiles(job), k_events(job), K_EVENTS, K_ACTIVE, K_FINISHED,
-                k_scan(job), k_seen(job)]  # fmt: skip
+                k_scan(job), k_seen(job), k_fails(job), k_blocked(job)]  # fmt: skip
         status = _s(self._retry(keys=keys, args=[job, repr(now_s())]))
         if status in ("queued", "rendering"):
             self.q.reconcile(job)  # the first batch at once; the assembler's pass does the rest

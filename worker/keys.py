@@ -19,7 +19,10 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
     rf:job:{id}:log        HASH    tile index → "worker TAB seconds TAB deliveries" of its commit
                                    (the task view, GET /jobs/{id}/tiles?detail=true)
     rf:job:{id}:errors     HASH    tile index → "worker TAB deliveries TAB error" of its last
-                                   dead letter (kept across a retry: the tile's last error)
+                                   failure (kept across a retry: the tile's last error)
+    rf:job:{id}:fails      HASH    worker → how many of the job's tiles raised on it
+    rf:job:{id}:blocked    SET     workers kept off the job: BLOCK_AFTER of its tiles raised on
+                                   each (the per-job blocklist; a retry clears it)
     rf:scene:{hash}        STRING  msgpack {"doc": scene JSON text, "assets": {path: bytes}},
                                    written once per content hash (SET NX), shared by jobs; it
                                    expires SCENE_GRACE_MS after its last job is deleted
@@ -88,6 +91,14 @@ def k_tile_log(job: str) -> str:
 
 def k_errors(job: str) -> str:
     return f"rf:job:{job}:errors"
+
+
+def k_fails(job: str) -> str:
+    return f"rf:job:{job}:fails"
+
+
+def k_blocked(job: str) -> str:
+    return f"rf:job:{job}:blocked"
 
 
 def k_scene(scene: str) -> str:

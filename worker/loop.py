@@ -26,7 +26,7 @@ from tracer.render import RenderStopped, render_tile
 from tracer.whitted import RAY_KINDS, new_stats
 
 from .pixels import encode_pixels
-from .queue import ALIVE_BEATS, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile
+from .queue import ALIVE_BEATS, BLOCK_AFTER, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile
 from .scene_cache import SceneCache
 
 log = logging.getLogger("rayfarm.worker")
@@ -162,6 +162,9 @@ class Worker:
     # -- one tile --------------------------------------------------------------------------------
     def next_tile(self) -> Tile | None:
         jobs = self.q.active_jobs()
+        if jobs:  # the jobs whose tiles raised on this worker too often keep it off (blocklist)
+            blocked = self.q.blocked_on(self.id, jobs)
+            jobs = [j for j in jobs if j not in blocked]
         if not jobs:
             return None
         tile = self.q.take_new(self.id, jobs)
@@ -185,6 +188,17 @@ class Worker:
         start = time.perf_counter()
         try:
             world = self.scenes.get(tile.scene)
+        except redis.RedisError:
+            raise
+        except Exception as exc:  # the scene does not build: its job fails, once
+            log.exception("job %s: the scene does not build", tile.job)
+            error = self.scenes.public(str(exc))  # no temp paths of this machine in the job
+            self.q.dead_letter(tile, self.id, f"tile {tile.tile} {tile.rect}: {error}")
+            with self._lock:
+                self.current = None
+            return "failed"
+        try:
+            _raise_hook(tile)
             stats = new_stats()
             pixels = render_tile(world, tile.rect, stats, self._should_stop(tile))
             seconds = time.perf_counter() - start
@@ -198,10 +212,14 @@ class Worker:
                 self.current = None
                 self.tiles_aborted += 1
             return "aborted"
-        except Exception as exc:  # a scene that cannot render fails its job, not the worker
+        except Exception as exc:  # tried again elsewhere; this worker kept off after BLOCK_AFTER
             log.exception("job %s tile %d failed", tile.job, tile.tile)
             error = self.scenes.public(str(exc))  # no temp paths of this machine in the job
-            self.q.dead_letter(tile, self.id, f"tile {tile.tile} {tile.rect}: {error}")
+            outcome = self.q.tile_failed(tile, self.id, f"tile {tile.tile} {tile.rect}: {error}",
+                                         self.cfg.lease_ms, self.cfg.max_deliveries)  # fmt: skip
+            if outcome == "blocked":
+                log.warning("job %s: this worker is kept off it (its tiles failed here %d "
+                            "times)", tile.job, BLOCK_AFTER)  # fmt: skip
             with self._lock:
                 self.current = None
             return "failed"
@@ -303,6 +321,14 @@ def run_workers(queue: Queue, config: WorkerConfig, n: int) -> list[Worker]:
         if n > 1:
             workers[0].scenes.close()
     return workers
+
+
+def _raise_hook(tile: Tile) -> None:
+    """Test hook: RAYFARM_FAULT=raise:<tile> (or raise:*) makes this worker's render of that
+    tile raise, as a fault of this machine would (a bad host, a library bug hit here only)."""
+    fault = os.environ.get("RAYFARM_FAULT", "")
+    if fault.startswith("raise:") and fault.split(":", 1)[1] in ("*", str(tile.tile)):
+        raise RuntimeError(f"injected fault on tile {tile.tile}")
 
 
 def _fault_hook(tile: Tile) -> None:

@@ -37,9 +37,11 @@ from .keys import (
     K_WAKE,
     K_WORKERS,
     k_alive,
+    k_blocked,
     k_done,
     k_errors,
     k_events,
+    k_fails,
     k_job,
     k_owner_jobs,
     k_owner_live,
@@ -62,6 +64,7 @@ LEASE_MS = 30_000  # a tile idle this long is taken by another worker (XAUTOCLAI
 HEARTBEAT_S = 2.0  # a worker's heartbeat and lease-renewal period
 ALIVE_BEATS = 3  # a worker's alive key lasts this many heartbeat periods
 MAX_DELIVERIES = 5  # a tile delivered more often goes to the dead-letter stream
+BLOCK_AFTER = 3  # a worker on whom this many of a job's tiles raised is kept off the job
 ALL_JOBS = 10_000  # the most live jobs the reconciler and the queue depth look at
 RECONCILE_BATCH = 5_000  # the most stream entries + tile indices one reconcile call looks at
 SCAN_COUNT = 1_000  # HSCAN/SSCAN's COUNT: per-job reads in bounded steps
@@ -96,7 +99,7 @@ _LUA = resources.files(__package__) / "lua"
 _LIB = (_LUA / "lib.lua").read_text(encoding="utf-8")
 _NAMES = (
     "commit renew start finish reconcile deadletter repair delete queue_tiles "
-    "pause resume patch retry"
+    "pause resume patch retry tilefail"
 ).split()
 _SCRIPTS = {name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8") for name in _NAMES}
 
@@ -163,6 +166,7 @@ class Queue:
         self._finish = Script(client, "finish")
         self._reconcile = Script(client, "reconcile")
         self._deadletter = Script(client, "deadletter")
+        self._tilefail = Script(client, "tilefail")
 
     @classmethod
     def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
@@ -307,7 +311,7 @@ class Queue:
         keys = [k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job), k_scan(job),
                 k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene),
                 k_owner_jobs(owner), k_owner_live(owner), k_tile_log(job),
-                k_errors(job)]  # fmt: skip
+                k_errors(job), k_fails(job), k_blocked(job)]  # fmt: skip
         return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
 
     def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
@@ -414,6 +418,40 @@ class Queue:
             args=[tile.job, tile.entry, tile.tile, tile.deliveries, consumer, repr(now_s()),
                   error],
         )  # fmt: skip
+
+    def tile_failed(self, tile: Tile, consumer: str, error: str, lease_ms: int,
+                    max_deliveries: int = MAX_DELIVERIES) -> str:  # fmt: skip
+        """A tile's render raised on this worker: 'released' (another worker will take it),
+        'blocked' (released, and this worker is now kept off the job), or 'dead' (delivered
+        max_deliveries times, or every live worker is kept off the job: dead-lettered, the job
+        failed)."""
+        keys = [k_tiles(tile.job), k_errors(tile.job), k_fails(tile.job), k_blocked(tile.job)]
+        args = [tile.entry, tile.tile, consumer, tile.deliveries, error, BLOCK_AFTER,
+                max_deliveries, lease_ms]  # fmt: skip
+        outcome = _s(self._tilefail(keys=keys, args=args))
+        if outcome == "blocked" and not self.unblocked_workers(tile.job):
+            error = f"every live worker failed tiles of this job; the last: {error}"
+            outcome = "dead"
+        if outcome == "dead":
+            self.dead_letter(tile, consumer, error)
+        return outcome
+
+    def blocked_workers(self, job: str) -> list[str]:
+        return sorted(_s(w) for w in self.r.smembers(k_blocked(job)))
+
+    def unblocked_workers(self, job: str) -> list[str]:
+        """The live workers not kept off the job."""
+        blocked = set(self.blocked_workers(job))
+        return [w["id"] for w in self.workers(since_s=600) if w["alive"] and w["id"] not in blocked]
+
+    def blocked_on(self, consumer: str, jobs: list[str]) -> set[str]:
+        """Which of the jobs keep this worker off (one round trip)."""
+        if not jobs:
+            return set()
+        p = self.r.pipeline(transaction=False)
+        for j in jobs:
+            p.sismember(k_blocked(j), consumer)
+        return {j for j, hit in zip(jobs, p.execute(), strict=True) if hit}
 
     # -- the service's side: reconciling and assembling -----------------------------------------
     def reconcile(self, job: str, batch: int = RECONCILE_BATCH) -> int:

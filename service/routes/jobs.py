@@ -239,7 +239,8 @@ def get_job_tiles(
     replay = f"{max(0, ms - 10_000)}-0" if ms else "0-0"
     if detail:
         return JobTilesDetail(tiles_total=rec["tiles_total"], done=done, replay_from=replay,
-                              tiles=controls.tile_detail(rec))  # fmt: skip
+                              tiles=controls.tile_detail(rec),
+                              blocked_workers=queue.blocked_workers(job_id))  # fmt: skip
     return JobTiles(tiles_total=rec["tiles_total"], done=done, replay_from=replay)
 
 

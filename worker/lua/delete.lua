@@ -3,12 +3,13 @@
 -- moment ago keeps it (create_job persists it again). A job from before the scene's job set
 -- (not in it) leaves the scene alone. Returns 1, or 0 if the job is live or unknown.
 local job_key, tiles, done, pixels, events, scan, seen, jobs, finished, scene_key, refs,
-      owner_jobs, owner_live, tile_log, errors = unpack(KEYS)
+      owner_jobs, owner_live, tile_log, errors, fails, blocked = unpack(KEYS)
 local job, grace_ms = ARGS[1], tonumber(ARGS[2])
 
 local status = redis.call('HGET', job_key, 'status')
 if not status or is_live(status) then return 0 end
-redis.call('UNLINK', job_key, tiles, done, pixels, events, scan, seen, tile_log, errors)
+redis.call('UNLINK', job_key, tiles, done, pixels, events, scan, seen, tile_log, errors, fails,
+           blocked)
 redis.call('ZREM', jobs, job)
 redis.call('ZREM', finished, job)
 redis.call('ZREM', owner_jobs, job)
