@@ -10,7 +10,7 @@ import { JobView } from "./jobview.js";
 import { sessionEnded, showSession, signIn } from "./signin.js";
 import { SubmitForm } from "./submit.js";
 import { $, count, isLive, rate, setText } from "./util.js";
-import { WorkerTable } from "./workers.js";
+import { GRACE_S, WorkerTable } from "./workers.js";
 
 const POLL_MS = 2000;
 
@@ -30,8 +30,12 @@ const list = new JobList($("#jobs"), pick);
 const view = new JobView($("#job-view"), {
   onStreamState: (state) => streamState("job", state),
   onChange: (job) => { list.update(job); summary(); },
+  onDeleted: () => { location.hash = ""; refreshJobs(); },
 });
-const workers = new WorkerTable($("#workers"), $("#workers-count"), pick);
+const workers = new WorkerTable($("#workers"), $("#workers-count"), pick, {
+  onDrained: () => pollWorkers(),
+  onError: (msg) => { setText($("#workers-error"), msg); $("#workers-error").hidden = !msg; },
+});
 const chart = new ThroughputChart($("#chart"));
 new SubmitForm($("#submit-form"), { onSubmitted: (job) => { refreshJobs(); pick(job.id); } });
 
@@ -105,7 +109,7 @@ let showWorkers = true;
 async function pollWorkers() {
   if (!showWorkers) return;
   try {
-    const ws = await api("/workers");
+    const ws = await api(`/workers?since_s=${GRACE_S}`); // the dead ones within the grace
     workers.set(ws);
     view.setWorkers(ws);
     $("#workers-card").classList.remove("stale");

@@ -89,7 +89,7 @@ export class JobList {
     c.bar.className = `bar-fill ${job.status}`;
     setText(c.pct, `${percent(job.progress)} · ${job.tiles_done}/${job.tiles_total}`);
     const eta = job.eta_s == null ? null : Math.max(0, job.eta_s - (now - this.fetchedAt) / 1000);
-    setText(c.eta, isLive(job.status) ? etaText(eta) : "—");
+    setText(c.eta, job.status === "paused" ? "paused" : isLive(job.status) ? etaText(eta) : "—");
     const created = ms(job.created_at), started = ms(job.started_at);
     setText(c.submitted, ago(created, now));
     c.submitted.title = localTime(created);

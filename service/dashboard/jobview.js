@@ -1,7 +1,9 @@
 // One job, live: its image filling in tile by tile (tile events + preview.png), its numbers,
-// cancel and downloads.
+// its controls (controls.js), its tiles' task records (tasks.js) and downloads.
 
 import { API, ApiError, Stream, api, eventTime, serverNow } from "./api.js";
+import { JobControls } from "./controls.js";
+import { TaskView } from "./tasks.js";
 import { TileCanvas } from "./tiles.js";
 import {
   $, count, duration, etaText, frameScheduler, isLive, jobLabel, localTime, ms, percent, rate,
@@ -12,7 +14,7 @@ const RATE_WINDOW_MS = 10_000;
 const JOB_REFRESH_MS = 1000; // GET /jobs/{id} at most this often while tiles arrive
 
 export class JobView {
-  constructor(root, { onStreamState, onChange }) {
+  constructor(root, { onStreamState, onChange, onDeleted }) {
     this.root = root;
     this.onStreamState = onStreamState;
     this.onChange = onChange; // the job's record changed (the list may want it)
@@ -20,7 +22,8 @@ export class JobView {
     this.render = frameScheduler(() => this.draw());
     this.job = null;
     this.stream = null;
-    $("#jv-cancel", root).addEventListener("click", () => this.cancel());
+    this.controls = new JobControls(root, this, { onDeleted });
+    this.tasks = new TaskView(root, this.tiles);
     this.clear();
   }
 
@@ -30,15 +33,22 @@ export class JobView {
     if (this.stream) this.stream.close();
     clearTimeout(this.previewTimer);
     clearTimeout(this.refreshTimer);
-    clearTimeout(this.confirmTimer);
     this.gen = (this.gen || 0) + 1; // async answers for an older view are dropped
     Object.assign(this, {
       job: null, pendingId: null, stream: null, tileTimes: [], raySamples: [], fetchedAt: 0,
       previewBusy: false, previewAgain: false, previewGap: 700, lastPreviewAt: 0,
-      refreshTimer: 0, previewTimer: 0, lastRefreshAt: 0, confirming: false, message: "",
-      rendering: [],
+      refreshTimer: 0, previewTimer: 0, lastRefreshAt: 0, message: "", rendering: [],
     });
     this.tiles.reset(null);
+    this.controls.reset();
+    this.tasks.reset(null);
+  }
+
+  /** The same job from the top (after a retry: a new run with its own stream). */
+  reopen() {
+    const id = this.id;
+    this.clear();
+    if (id) this.open(id);
   }
 
   async open(id) {
@@ -61,6 +71,7 @@ export class JobView {
     this.job = job;
     this.fetchedAt = serverNow();
     this.tiles.reset(job);
+    this.tasks.reset(job);
     // The tiles done so far come from /tiles (the events stream keeps only the last ~10,000
     // events); the stream then replays from ~10 s before its newest event (for the rates) and
     // goes on live. A dropped connection resumes after the last event seen.
@@ -113,11 +124,17 @@ export class JobView {
     }
     this.schedulePreview();
     this.refreshSoon();
+    this.tasks.changed();
     this.render();
   }
 
-  onStatus(d, fromStream = false) {
+  /** A status change: from the stream, a refresh, or an action's answer (`record`, the job's). */
+  onStatus(d, fromStream = false, record = null) {
     if (!this.job) return;
+    if (record) {
+      this.job = { ...record, tiles_done: Math.max(record.tiles_done, this.tiles.done) };
+      this.onChange(this.job);
+    }
     this.job.status = d.status;
     if (d.error) this.job.error = d.error;
     if (!isLive(d.status)) {
@@ -129,6 +146,7 @@ export class JobView {
       }
     }
     if (fromStream) this.refreshSoon(true);
+    this.tasks.changed(true);
     this.render();
   }
 
@@ -212,29 +230,6 @@ export class JobView {
     this.render();
   }
 
-  async cancel() {
-    const button = $("#jv-cancel", this.root);
-    if (!this.job || !isLive(this.job.status)) return;
-    if (!this.confirming) { // a second click confirms
-      this.confirming = true;
-      this.confirmTimer = setTimeout(() => { this.confirming = false; this.render(); }, 4000);
-      this.render();
-      return;
-    }
-    clearTimeout(this.confirmTimer);
-    this.confirming = false;
-    button.disabled = true;
-    try {
-      const job = await api(`/jobs/${this.job.id}/cancel`, { method: "POST" });
-      this.onStatus({ status: job.status, error: job.error });
-      this.message = "";
-    } catch (e) {
-      this.message = e.status === 409 ? `Too late: ${e.message}.` : `Cannot cancel: ${e.message}`;
-    }
-    button.disabled = false;
-    this.render();
-  }
-
   /** Tiles per second over the last 10 s while live, on average once finished. */
   tileRate(now) {
     const job = this.job, started = ms(job.started_at);
@@ -277,6 +272,7 @@ export class JobView {
     const root = this.root, job = this.job;
     setText($("#jv-message", root), this.message);
     $("#jv-message", root).hidden = !this.message;
+    this.controls.draw();
     if (!job) return;
     const now = serverNow();
     const live = isLive(job.status);
@@ -289,7 +285,8 @@ export class JobView {
     setText($("#jv-progress", root), percent(job.progress));
     $("#jv-bar", root).style.width = `${(job.progress || 0) * 100}%`;
     setText($("#jv-tiles", root), `${job.tiles_done} / ${job.tiles_total}`);
-    setText($("#jv-eta", root), live ? etaText(this.eta(now)) : "—");
+    const paused = job.status === "paused";
+    setText($("#jv-eta", root), paused ? "paused" : live ? etaText(this.eta(now)) : "—");
     const started = ms(job.started_at), finished = ms(job.finished_at);
     setText($("#jv-elapsed-label", root), live ? "Elapsed" : "Duration");
     setText($("#jv-elapsed", root), started ? duration(((finished || now) - started) / 1000) : "—");
@@ -299,13 +296,10 @@ export class JobView {
     setText($("#jv-worker-s", root), duration(job.stats.worker_seconds));
     setText($("#jv-submitted", root), localTime(ms(job.created_at)));
     const error = $("#jv-error", root);
-    error.hidden = !job.error;
-    setText(error, job.error ? `Failed: ${job.error}` : "");
+    const why = !live && job.error ? job.error : ""; // a retried job's old error is history
+    error.hidden = !why;
+    setText(error, why ? `Failed: ${why}` : "");
 
-    const cancel = $("#jv-cancel", root);
-    cancel.hidden = !live;
-    setText(cancel, this.confirming ? "Click again to cancel" : "Cancel job");
-    cancel.classList.toggle("confirm", this.confirming);
     for (const fmt of ["png", "exr"]) {
       const link = $(`#jv-${fmt}`, root);
       link.hidden = job.status !== "done";
@@ -313,8 +307,9 @@ export class JobView {
       link.download = `${job.name || job.id}.${fmt}`;
     }
     const who = this.rendering.map((w) => `tile ${w.current.tile} on ${w.host || w.id} (pid ${w.pid ?? "?"})`);
-    setText($("#jv-now", root), live
-      ? (who.length ? `Rendering now: ${who.join(", ")}` : job.status === "queued" ? "Waiting for a worker…" : "")
+    setText($("#jv-now", root), paused
+      ? `Paused: workers take no new tile of it${who.length ? ` (finishing: ${who.join(", ")})` : ""}.`
+      : live ? (who.length ? `Rendering now: ${who.join(", ")}` : job.status === "queued" ? "Waiting for a worker…" : "")
       : "");
   }
 }

@@ -13,6 +13,7 @@ const STYLE = {
   failed: "rgba(255, 93, 93, 0.45)",
   grid: "rgba(255, 255, 255, 0.10)",
   empty: "#1b1f27",
+  marked: "#f5b942",
 };
 
 export class TileCanvas {
@@ -46,6 +47,7 @@ export class TileCanvas {
     this.previewTiles = 0;
     this.final = false;
     this.finished = null; // the job's final status, once known
+    this.marked = -1; // the tile the task view points at (an outline), or -1
     this.invalidate();
   }
 
@@ -64,6 +66,13 @@ export class TileCanvas {
     this.fresh[tile] = 1;
     this.workerOf.delete(tile);
     this.done++;
+    this.invalidate();
+  }
+
+  /** Outline one tile (the task view's tooltip is about it), or none (-1). */
+  mark(tile) {
+    if (tile === this.marked) return;
+    this.marked = tile;
     this.invalidate();
   }
 
@@ -149,13 +158,24 @@ export class TileCanvas {
       duplicates: this.duplicates, scale: s,
     });
     this.onDraw();
-    if (this.final) return;
-
     const ts = job.tile_size * s;
     const rect = (t) => {
       const x = (t % this.cols) * ts, y = Math.floor(t / this.cols) * ts;
       return [x, y, Math.min(ts, W - x), Math.min(ts, H - y)];
     };
+    if (!this.final) this.drawStates(ts, rect, dpr);
+    if (this.marked >= 0 && this.marked < this.size) {
+      const [x, y, w, h] = rect(this.marked);
+      ctx.strokeStyle = STYLE.marked;
+      ctx.lineWidth = Math.max(1.5, 2 * dpr);
+      ctx.strokeRect(x + 1, y + 1, w - 2, h - 2);
+    }
+  }
+
+  /** The veils over queued, fresh, rendering and failed tiles, the grid, the workers' names. */
+  drawStates(ts, rect, dpr) {
+    const { ctx, canvas } = this;
+    const W = canvas.width, H = canvas.height;
     const fill = (color, test) => {
       ctx.beginPath();
       for (let t = 0; t < this.size; t++) if (test(t)) ctx.rect(...rect(t));

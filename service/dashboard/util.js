@@ -21,8 +21,11 @@ export function setText(node, text) {
   if (node.textContent !== text) node.textContent = text;
 }
 
-export const LIVE = new Set(["queued", "rendering"]);
+// Not finished: its tiles may still be taken or committed (a paused job's running tiles commit,
+// and it can be resumed or cancelled).
+export const LIVE = new Set(["queued", "rendering", "paused"]);
 export const isLive = (status) => LIVE.has(status);
+export const isFinished = (status) => ["done", "failed", "cancelled"].includes(status);
 
 export const ms = (iso) => (iso ? Date.parse(iso) : null);
 
