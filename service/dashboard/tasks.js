@@ -215,7 +215,7 @@ export class TaskView {
       el("td", {}, el("span", { class: `badge ${r.state}` }, r.state)),
       el("td", { class: "mono small" }, r.worker || "—"),
       el("td", { class: "num" }, String(r.attempts ?? 0)),
-      el("td", { class: "num" }, r.seconds == null ? "—" : duration(r.seconds)),
+      el("td", { class: "num" }, r.seconds == null ? "—" : r.seconds < 10 ? `${r.seconds.toFixed(3)} s` : duration(r.seconds)),
       el("td", { class: "task-error" }, r.error || ""))));
     if (!rows.length) {
       this.tbody.append(el("tr", { class: "empty-row" }, el("td", { colspan: COLUMNS.length },

@@ -6,6 +6,7 @@ import { api, serverNow } from "./api.js";
 import { ago, count, duration, el, ms, rate, setText, shortId } from "./util.js";
 
 export const GRACE_S = 60;
+const NAME_CHARS = 40; // a job's name in the Doing column is cut to this (the whole in its title)
 
 export class WorkerTable {
   constructor(tbody, summary, onPickJob, { onDrained = () => {}, onError = () => {} } = {}) {
@@ -120,7 +121,9 @@ export class WorkerTable {
             el("a", { href: `#job/${cur.job}`, dataset: { job: cur.job }, class: "small" }));
         }
         setText(c.current.firstChild, `${w.draining ? "last: " : ""}tile ${cur.tile}`);
-        setText(c.current.lastChild, this.jobNames.get(cur.job) || `job ${shortId(cur.job)}`);
+        const name = this.jobNames.get(cur.job) || `job ${shortId(cur.job)}`;
+        setText(c.current.lastChild, name.length > NAME_CHARS ? `${name.slice(0, NAME_CHARS - 1)}…` : name);
+        c.current.lastChild.title = name;
       } else {
         if (link || !c.current.firstChild || !c.current.firstChild.classList.contains("why")) {
           c.current.replaceChildren(el("div", { class: "doing why" }, ""));

@@ -6,12 +6,14 @@ workers leaving the list after the grace. The helpers are test_dashboard.py's.""
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
 from browser import VIEWPORT, launch, shot
 from farm_harness import HEARTBEAT_S, ApiServer, Workers
 from test_dashboard import (
+    CANVAS,
     TILE,
     TIMEOUT_MS,
     assert_shows_final_image,
@@ -24,6 +26,7 @@ from test_dashboard import (
     wait_job,
 )
 
+import worker.queue as queue_module
 from service.settings import Settings
 
 _missing = browser_missing()
@@ -230,3 +233,164 @@ def test_priority_and_name_edits_apply_and_bad_ones_are_explained(page, api_serv
         expect(page.locator(gone)).to_be_hidden()  # a finished job takes no tiles: no priority
     expect(page.locator("#jv-delete")).to_be_visible()
     expect(page.locator("#jv-name")).to_be_visible()
+
+
+# -- the task view -------------------------------------------------------------------------------
+def test_the_tooltip_shows_a_done_tiles_worker_and_seconds_and_the_table_sorts(
+    page, api_server, api, workers, queue
+):
+    """Hovering a done tile shows its worker and render seconds from its task record; a click
+    pins it; the table lists the slowest tiles, re-sorted by clicking its headers."""
+    (proc,) = start_workers(workers, queue, 1)
+    job = submit(api, slow_scene(64, 48, 64))
+    wait_job(api, job["id"], lambda j: j["status"] == "done")
+    records = api.get(f"/api/v1/jobs/{job['id']}/tiles", params={"detail": "true"}).json()
+    records = records["tiles"]
+    assert all(r["state"] == "done" and r["worker"] == proc.consumer for r in records)
+    open_dashboard(page, api_server, f"#job/{job['id']}")
+    wait_canvas(page, "d.final === '1'")
+    expect(page.locator("#jv-tasks tr[data-tile]")).to_have_count(12)
+
+    box = page.locator(CANVAS).bounding_box()
+    s = box["width"] / job["width"]
+    tile = 5  # column 1, row 1 of the 4 x 3 grid: its centre is at (24, 24)
+    page.mouse.move(box["x"] + 24 * s, box["y"] + 24 * s)
+    tip = page.locator("#jv-tip")
+    expect(tip).to_be_visible()
+    expect(tip).to_have_attribute("data-tile", str(tile))
+    expect(tip).to_have_attribute("data-state", "done")
+    rec = records[tile]
+    expect(tip.locator(".tip-worker dd")).to_have_text(proc.consumer)
+    expect(tip.locator(".tip-seconds dd")).to_have_text(f"{rec['seconds']:.3f} s")
+    expect(tip.locator(".tip-attempts dd")).to_have_text("1")
+    page.mouse.click(box["x"] + 24 * s, box["y"] + 24 * s)
+    expect(tip).to_have_class(re.compile(r"\bpinned\b"))
+    page.mouse.move(box["x"] + 56 * s, box["y"] + 40 * s)  # another tile: the pin holds
+    expect(tip).to_have_attribute("data-tile", str(tile))
+    page.mouse.move(0, 0)  # off the canvas: still pinned
+    expect(tip).to_be_visible()
+    shot(page, "tooltip", "#job-view")
+
+    def shown() -> list[int]:
+        return [int(t) for t in page.eval_on_selector_all(
+            "#jv-tasks tr[data-tile]", "rows => rows.map(r => r.dataset.tile)")]  # fmt: skip
+
+    slowest = sorted(records, key=lambda r: (-r["seconds"], r["tile"]))
+    assert shown() == [r["tile"] for r in slowest]
+    page.click("#jv-tasks-head th[data-key=seconds] button")
+    expect(page.locator("#jv-tasks-head th[data-key=seconds]")).to_have_attribute(
+        "aria-sort", "ascending"
+    )
+    assert shown() == [r["tile"] for r in sorted(records, key=lambda r: (r["seconds"], r["tile"]))]
+    page.click("#jv-tasks-head th[data-key=tile] button")
+    assert shown() == list(range(12))
+    page.click("#jv-tasks-head th[data-key=tile] button")
+    assert shown() == list(range(11, -1, -1))
+
+
+# -- the workers panel ---------------------------------------------------------------------------
+def test_drain_a_live_worker_from_the_page(page, api_server, api, workers, queue):
+    """Drain one of two idle workers: it exits and shows so; the other stays, idle and saying
+    why."""
+    victim, survivor = start_workers(workers, queue, 2)
+    open_dashboard(page, api_server)
+    row = page.locator(f"#workers tr[data-worker='{victim.consumer}']")
+    other = page.locator(f"#workers tr[data-worker='{survivor.consumer}']")
+    expect(row).to_have_attribute("data-state", "idle")
+    expect(other.locator("td").nth(1)).to_have_text("idle: no queued tiles")
+    row.locator("button[data-drain]").click()
+    expect(row).to_have_attribute("data-state", "exited", timeout=10_000)
+    expect(row).to_have_attribute("data-alive", "0")
+    expect(row.locator("td").nth(1)).to_have_text("exited: drained")
+    expect(row.locator("button[data-drain]")).to_be_hidden()
+    deadline = time.monotonic() + 10
+    while victim.running:
+        assert time.monotonic() < deadline, "the drained worker did not exit"
+        time.sleep(0.05)
+    assert victim.returncode == 0
+    expect(other).to_have_attribute("data-state", "idle")
+    expect(other.locator("button[data-drain]")).to_be_visible()
+    expect(page.locator("#workers-count")).to_have_text("1 alive · 1 dead")
+    assert [
+        w["draining"] for w in api.get("/api/v1/workers").json() if w["id"] == victim.consumer
+    ] == [True]
+    shot(page, "worker-drained", "#workers-card")
+
+
+def fake_worker(queue, monkeypatch, wid: str, beat_ago_s: float, ttl_s: float, **info) -> None:
+    """A worker record written through Queue.heartbeat, as if its last beat was beat_ago_s ago;
+    its alive key lasts ttl_s from now."""
+    t = time.time() - beat_ago_s
+    record = {"host": wid, "pid": 4242, "started_at": repr(t - 5), "current": "",
+              "tiles_done": 0, "rays": 0, "rays_per_s": "0.0", **info}  # fmt: skip
+    with monkeypatch.context() as m:
+        m.setattr(queue_module, "now_s", lambda: t)
+        queue.heartbeat(wid, record, ttl_s=ttl_s)
+
+
+def test_a_dead_worker_leaves_the_list_after_the_grace(page, api_server, api, queue, monkeypatch):
+    """Dead workers are listed, saying for how long there has been no heartbeat, until GRACE_S
+    after their last one; older ones are not listed at all (nor sent: ?since_s=)."""
+    fake_worker(queue, monkeypatch, "old-worker", GRACE_S + 5, 0.05)
+    fake_worker(queue, monkeypatch, "leaving-worker", GRACE_S - 3, 0.05)
+    fake_worker(queue, monkeypatch, "recent-worker", 0, 0.05)
+    time.sleep(0.1)  # the alive keys (50 ms) are gone
+    ids = {w["id"]: w for w in api.get("/api/v1/workers").json()}
+    assert set(ids) == {"old-worker", "leaving-worker", "recent-worker"}
+    assert not any(w["alive"] for w in ids.values())
+    listed = api.get("/api/v1/workers", params={"since_s": GRACE_S}).json()
+    assert {w["id"] for w in listed} == {"leaving-worker", "recent-worker"}
+    assert api.get("/api/v1/workers", params={"since_s": 0}).status_code == 422
+
+    open_dashboard(page, api_server)
+    leaving = page.locator("#workers tr[data-worker='leaving-worker']")
+    expect(leaving).to_have_attribute("data-state", "gone")
+    expect(leaving.locator("td").nth(1)).to_have_text(re.compile(r"^gone: no heartbeat for 5\d s$"))
+    expect(page.locator("#workers tr[data-worker='old-worker']")).to_have_count(0)
+    expect(page.locator("#workers-count")).to_have_text("0 alive · 2 dead")
+    shot(page, "workers-gone", "#workers-card")
+    expect(leaving).to_have_count(0, timeout=10_000)  # 60 s after its last heartbeat
+    recent = page.locator("#workers tr[data-worker='recent-worker']")
+    expect(recent).to_have_attribute("data-state", "gone")
+    expect(recent.locator(".badge")).to_have_text("dead")
+    expect(page.locator("#workers-count")).to_have_text("0 alive · 1 dead")
+
+
+CLIP_JS = """() => {
+  const out = [];
+  for (const e of document.querySelectorAll(".table-wrap, table th, table td, table td *")) {
+    if (!e.getClientRects().length || !e.clientWidth) continue; // hidden, or inline
+    if (e.scrollWidth > e.clientWidth) {
+      const where = e.closest("table, .table-wrap").className;
+      out.push(`${e.tagName.toLowerCase()}.${e.className} in ${where}`
+               + ` "${e.textContent.slice(0, 40)}": ${e.scrollWidth} > ${e.clientWidth}`);
+    }
+  }
+  return out;
+}"""
+
+
+@pytest.mark.parametrize("width", [1400, 1920])
+def test_no_column_is_clipped(page, api_server, api, workers, queue, monkeypatch, width):
+    """At 1400 and 1920 px wide, with busy, idle, draining and dead workers, a long job name, a
+    failed job's long error and the task table filled: no table cell (nor anything in one) is
+    wider than its box, and no table scrolls sideways."""
+    page.set_viewport_size({"width": width, "height": 1000})
+    start_workers(workers, queue, 1)
+    long_name = "a job with a rather long name, as people give them " * 2
+    job = submit(api, slow_scene(spp=1024), name=long_name.strip())
+    failed_job(api, queue, slow_scene(64, 48, 16), "tile 3: boom " + "x" * 150)
+    fake_worker(queue, monkeypatch, "idle-host-with-a-long-docker-name-0123456789", 0, 30,
+                tiles_done=123456, rays=10**9, rays_per_s="12345678.9")  # fmt: skip
+    fake_worker(queue, monkeypatch, "draining-host", 0, 30, drain="1", current=f"{job['id']}:40")
+    fake_worker(queue, monkeypatch, "dead-host", 20, 0.05, tiles_done=99)
+    open_dashboard(page, api_server, f"#job/{job['id']}")
+    wait_canvas(page, "d.tilesDone >= 3")
+    for state in ("busy", "idle", "draining", "gone"):
+        expect(page.locator(f"#workers tr[data-state={state}]")).to_have_count(1)
+    expect(page.locator("#jv-tasks tr[data-state=done]").first).to_be_visible()
+    page.locator(CANVAS).hover()
+    expect(page.locator("#jv-tip")).to_be_visible()
+    clipped = page.evaluate(CLIP_JS)
+    shot(page, f"width-{width}")
+    assert clipped == [], f"clipped at {width} px: {clipped}"
