@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 import time
 
+import numpy as np
 import pytest
 from browser import VIEWPORT, launch, shot
 from farm_harness import HEARTBEAT_S, ApiServer, Workers
@@ -27,6 +28,7 @@ from test_dashboard import (
 )
 
 import worker.queue as queue_module
+from scenes import feature_scene
 from service.settings import Settings
 
 _missing = browser_missing()
@@ -394,3 +396,37 @@ def test_no_column_is_clipped(page, api_server, api, workers, queue, monkeypatch
     clipped = page.evaluate(CLIP_JS)
     shot(page, f"width-{width}")
     assert clipped == [], f"clipped at {width} px: {clipped}"
+
+
+def test_the_task_table_is_fetched_at_most_once_a_second_while_a_thousand_tiles_land(
+    page, api_server, api, queue
+):
+    """1,000 tiles committed as fast as Redis takes them (the test as the worker): the task
+    records are fetched again as tiles land, never sooner than a second after the last fetch
+    (not per tile), and at the end the table holds the 20 slowest of the 1,000."""
+    job = submit(api, feature_scene(320, 200, max_depth=1), tile_size=8, name="thousand tiles")
+    assert job["tiles_total"] == 1000
+    open_dashboard(page, api_server, f"#job/{job['id']}")
+    wait_canvas(page, "d.tilesTotal === '1000'")
+    expect(page.locator("#jv-tasks-summary")).to_have_text("slowest 0 of 0 done · 0 failed")
+    page.evaluate("() => performance.setResourceTimingBufferSize(100000)")
+    for _ in range(1000):
+        tile = queue.take_new("burst", [job["id"]])
+        (x0, y0, x1, y1) = tile.rect
+        pixels = np.full((y1 - y0, x1 - x0, 3), 0.5, "<f4")
+        seconds = 0.5 if tile.tile == 777 else 0.001  # one slow tile
+        assert queue.commit(tile, "burst", pixels.tobytes(), 64, seconds) == "committed"
+    wait_canvas(page, "d.tilesDone === '1000' && d.final === '1'")
+    expect(page.locator("#jv-tasks-summary")).to_have_text("slowest 20 of 1000 done · 0 failed")
+    starts = page.evaluate(
+        """() => performance.getEntriesByType("resource")
+                 .filter((e) => e.name.includes("/tiles?detail=true")).map((e) => e.startTime)"""
+    )
+    gaps = [b - a for a, b in zip(starts, starts[1:], strict=False)]
+    assert len(starts) >= 2, f"fetched {len(starts)} times"  # on opening, and after tiles
+    assert min(gaps) >= 990, f"fetches {min(gaps):.0f} ms apart: {gaps}"  # 1 s, timer slack 10 ms
+    rows = page.eval_on_selector_all(
+        "#jv-tasks tr[data-tile]", "rs => rs.map(r => +r.dataset.tile)"
+    )
+    assert rows[0] == 777 and len(rows) == 20  # the slow one first, then ties by tile index
+    assert rows[1:] == [t for t in range(20) if t != 777][:19]
