@@ -59,7 +59,11 @@ def resume_job(
 @router.patch(
     "/jobs/{job_id}",
     response_model=Job,
-    responses={404: ERRORS[404], 422: {"model": ErrorBody, "description": "bad fields"}},
+    responses={
+        400: {"model": ErrorBody, "description": "a body that is not JSON"},
+        404: ERRORS[404],
+        422: {"model": ErrorBody, "description": "bad fields"},
+    },
     summary="A new priority (for the next tile any worker takes) and/or name",
 )
 def patch_job(

@@ -132,7 +132,7 @@ def test_the_task_view_lists_every_tile(api, queue, start_worker):
 
 def test_drain_stops_a_worker_after_its_tile(api, farm, queue, start_worker):
     server, _ = farm
-    job = submit(api, slow(128, 96, spp=32))["id"]  # 48 tiles
+    job = submit(api, slow(128, 96, spp=512))["id"]  # 48 tiles, about 4 s of work
     thread = start_worker(name="drained")
     deadline = time.monotonic() + DEADLINE_S
     while not [w for w in queue.workers() if w["id"] == "drained"] or not status(api, job)[
