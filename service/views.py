@@ -92,6 +92,8 @@ class Worker(BaseModel):
     rays_per_second: float
     alive: bool
     draining: bool = Field(False, description="asked to stop after its current tile")
+    exited_at: str | None = Field(None, description="when it stopped cleanly (null: running, "
+                                  "or it died without saying so)")  # fmt: skip
 
 
 class ErrorItem(BaseModel):
@@ -198,4 +200,5 @@ def worker_view(info: dict[str, Any]) -> dict[str, Any]:
         "rays_per_second": _float(info.get("rays_per_s")) or 0.0,
         "alive": bool(info.get("alive")),
         "draining": info.get("drain") == "1",
+        "exited_at": iso(_float(info.get("exited_at"))),
     }

@@ -543,7 +543,8 @@ class Queue:
         """A worker that exits cleanly says so at once instead of waiting for its TTL, with its
         final counts."""
         self.r.delete(k_alive(worker))
-        self.r.hset(k_worker(worker), mapping={**(info or {}), "current": ""})
+        self.r.hset(k_worker(worker), mapping={**(info or {}), "current": "",
+                                               "exited_at": repr(now_s())})  # fmt: skip
 
     # -- events ---------------------------------------------------------------------------------
     def last_event_id(self, job: str | None = None) -> str:

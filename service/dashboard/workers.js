@@ -78,6 +78,7 @@ export class WorkerTable {
       return ["idle", `idle: no queued tiles${paused ? ` (${paused} paused job${paused > 1 ? "s" : ""})` : ""}`];
     }
     if (w.draining) return ["exited", "exited: drained"];
+    if (w.exited_at) return ["exited", "exited: stopped"];
     const beat = ms(w.last_heartbeat);
     const secs = beat ? Math.max(0, Math.round((now - beat) / 1000)) : null;
     return ["gone", `gone: no heartbeat for ${secs == null ? "?" : secs} s`];

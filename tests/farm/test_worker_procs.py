@@ -12,8 +12,8 @@ from scenes import feature_scene
 
 def test_procs_render_on_threads_that_share_one_world(redis_server, queue, tmp_path):
     doc = feature_scene(96, 72)
-    doc["image"]["spp"] = 4
-    job = submit(queue, doc, 8)  # 108 tiles: both threads get some
+    doc["image"]["spp"] = 64
+    job = submit(queue, doc, 8)  # 108 tiles, a few seconds: both threads get some
     with Workers(redis_server.url, tmp_path / "w") as workers:
         (proc,) = workers.start(1, args=["--name", "host", "--procs", "2"])
         wait_all_committed(queue, job, 120, workers.describe)
@@ -28,3 +28,6 @@ def test_procs_render_on_threads_that_share_one_world(redis_server, queue, tmp_p
     assert log.count("built in") == 1, log  # one World for the two threads
     assert proc.popen.returncode == 0
     assert "worker host-1 stopped" in log and "worker host-2 stopped" in log
+    after = {w["id"]: w for w in queue.workers()}
+    for w in ("host-1", "host-2"):  # each said it stopped (the dashboard: "exited: stopped")
+        assert not after[w]["alive"] and float(after[w]["exited_at"]) > 0
