@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 # A dev install satisfies run too; a run-only install does not satisfy test.
 RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed-dev
-DEPS := pyproject.toml setup.py tracer/native/kernel.c
+DEPS := pyproject.toml setup.py tracer/native/kernel.c tracer/native/embree4.h tracer/native/scan.c
 OUT ?= out
 
 .PHONY: run test lint browser bench clean fuzz
@@ -70,6 +70,13 @@ bench: $(STAMP)
 .PHONY: bench-spd
 bench-spd: $(STAMP)
 	$(BIN)/python bench/spd.py
+
+# Big worlds (issue 13): 600k spheres, 262k-524k triangles, a 1.1M-triangle mesh, 100k inline
+# spheres, rayfarm and POV-Ray side by side (bench/scale.py; docs/benchmarks.md). Long: not part
+# of make test. RAYFARM_BENCH_10M=1 adds the 10M-triangle bunny (one run each, minutes).
+.PHONY: bench-scale
+bench-scale: $(STAMP)
+	$(BIN)/python bench/scale.py
 
 # Many jobs through a real farm, all deleted: Redis must return to its baseline (bench/soak.py).
 .PHONY: soak

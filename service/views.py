@@ -19,7 +19,7 @@ class JobStats(BaseModel):
 class Job(BaseModel):
     id: str
     name: str
-    status: str = Field(description="queued, rendering, done, failed or cancelled")
+    status: str = Field(description="queued, rendering, paused, done, failed or cancelled")
     tiles_total: int
     tiles_done: int
     progress: float = Field(description="tiles_done / tiles_total, 0..1")
@@ -35,6 +35,12 @@ class Job(BaseModel):
     priority: int
     scene: str = Field(description="the scene's content hash")
     owner: str | None = Field(None, description="the name of the token that submitted it")
+    queued_behind: str | None = Field(
+        None,
+        description="the id of a job ahead in the workers' order (priority, then age) whose "
+        "tiles are taken first: this one gets no new tile until they are (its eta_s is null "
+        "then); 'another job' when that job is another user's",
+    )
 
 
 class JobTiles(BaseModel):
@@ -44,6 +50,29 @@ class JobTiles(BaseModel):
         description="an event id ~10 s before the newest event: open /jobs/{id}/events with "
         "?last_event_id= this to get every later tile (and the last seconds again, for rates)"
     )
+
+
+class TileDetail(BaseModel):
+    tile: int
+    rect: list[int] = Field(description="[x0, y0, x1, y1], pixels, x1 and y1 exclusive")
+    state: str = Field(description="queued, rendering, done or failed")
+    worker: str | None = Field(description="who rendered it (done), renders it, or last failed it")
+    attempts: int = Field(description="deliveries of its task (0: never taken)")
+    seconds: float | None = Field(description="render seconds of its committed result")
+    error: str | None = Field(description="its last error (a dead letter)")
+
+
+class JobTilesDetail(JobTiles):
+    tiles: list[TileDetail]
+    blocked_workers: list[str] = Field(
+        [], description="workers kept off the job: 3 of its tiles raised on each (a retry "
+        "clears it)")  # fmt: skip
+
+
+class JobPatch(BaseModel):
+    model_config = {"extra": "forbid"}
+    priority: int | None = Field(None, ge=-1000, le=1000, description="higher first")
+    name: str | None = Field(None, max_length=200)
 
 
 class CurrentTile(BaseModel):
@@ -62,6 +91,9 @@ class Worker(BaseModel):
     rays: int
     rays_per_second: float
     alive: bool
+    draining: bool = Field(False, description="asked to stop after its current tile")
+    exited_at: str | None = Field(None, description="when it stopped cleanly (null: running, "
+                                  "or it died without saying so)")  # fmt: skip
 
 
 class ErrorItem(BaseModel):
@@ -107,8 +139,9 @@ def eta_seconds(rec: dict[str, Any], now: float) -> float | None:
     return max(0.0, (total - done) * max(0.0, now - started) / done)
 
 
-def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
-    """A Queue.job record as the API's Job JSON."""
+def job_view(rec: dict[str, Any], now: float | None = None,
+             behind: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """A Queue.job record as the API's Job JSON; `behind`: the job it is queued behind."""
     now = time.time() if now is None else now
     total = rec["tiles_total"]
     return {
@@ -118,7 +151,7 @@ def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
         "tiles_total": total,
         "tiles_done": rec["tiles_done"],
         "progress": rec["tiles_done"] / total if total else 0.0,
-        "eta_s": eta_seconds(rec, now),
+        "eta_s": None if behind else eta_seconds(rec, now),
         "created_at": iso(rec["created_at"]),
         "started_at": iso(rec["started_at"]),
         "finished_at": iso(rec["finished_at"]),
@@ -130,6 +163,7 @@ def job_view(rec: dict[str, Any], now: float | None = None) -> dict[str, Any]:
         "priority": rec["priority"],
         "scene": rec["scene"],
         "owner": rec.get("owner") or None,
+        "queued_behind": behind,
     }
 
 
@@ -165,4 +199,6 @@ def worker_view(info: dict[str, Any]) -> dict[str, Any]:
         "rays": _int(info.get("rays")),
         "rays_per_second": _float(info.get("rays_per_s")) or 0.0,
         "alive": bool(info.get("alive")),
+        "draining": info.get("drain") == "1",
+        "exited_at": iso(_float(info.get("exited_at"))),
     }

@@ -37,8 +37,11 @@ from .keys import (
     K_WAKE,
     K_WORKERS,
     k_alive,
+    k_blocked,
     k_done,
+    k_errors,
     k_events,
+    k_fails,
     k_job,
     k_owner_jobs,
     k_owner_live,
@@ -47,6 +50,7 @@ from .keys import (
     k_scene,
     k_scene_jobs,
     k_seen,
+    k_tile_log,
     k_tiles,
     k_worker,
     new_job_id,
@@ -60,6 +64,7 @@ LEASE_MS = 30_000  # a tile idle this long is taken by another worker (XAUTOCLAI
 HEARTBEAT_S = 2.0  # a worker's heartbeat and lease-renewal period
 ALIVE_BEATS = 3  # a worker's alive key lasts this many heartbeat periods
 MAX_DELIVERIES = 5  # a tile delivered more often goes to the dead-letter stream
+BLOCK_AFTER = 3  # a worker on whom this many of a job's tiles raised is kept off the job
 ALL_JOBS = 10_000  # the most live jobs the reconciler and the queue depth look at
 RECONCILE_BATCH = 5_000  # the most stream entries + tile indices one reconcile call looks at
 SCAN_COUNT = 1_000  # HSCAN/SSCAN's COUNT: per-job reads in bounded steps
@@ -76,9 +81,10 @@ class Status(StrEnum):
     DONE = "done"
     FAILED = "failed"
     CANCELLED = "cancelled"
+    PAUSED = "paused"  # workers take none of its tiles (POST /jobs/{id}/pause)
 
 
-LIVE = (Status.QUEUED, Status.RENDERING)
+LIVE = (Status.QUEUED, Status.RENDERING, Status.PAUSED)  # not finished: its tiles may commit
 FINISHED = (Status.DONE, Status.FAILED, Status.CANCELLED)
 
 JOB_FIELDS = (
@@ -93,7 +99,10 @@ TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene")
 # takes CONSTANTS from the head of ARGV; each script names its KEYS and its own arguments.
 _LUA = resources.files(__package__) / "lua"
 _LIB = (_LUA / "lib.lua").read_text(encoding="utf-8")
-_NAMES = "commit renew start finish reconcile deadletter repair delete queue_tiles".split()
+_NAMES = (
+    "commit renew start finish reconcile deadletter repair delete queue_tiles "
+    "pause resume patch retry tilefail"
+).split()
 _SCRIPTS = {name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8") for name in _NAMES}
 
 
@@ -133,7 +142,7 @@ def now_s() -> float:
     return time.time()
 
 
-class _Script:
+class Script:
     """A registered Lua script; every call passes CONSTANTS ahead of its own arguments."""
 
     def __init__(self, client: redis.Redis, name: str):
@@ -150,15 +159,16 @@ class Queue:
     def __init__(self, client: redis.Redis, scene_grace_ms: int = SCENE_GRACE_MS):
         self.r = client
         self.scene_grace_ms = scene_grace_ms
-        self._repair = _Script(client, "repair")
-        self._delete = _Script(client, "delete")
-        self._queue_tiles = _Script(client, "queue_tiles")
-        self._commit = _Script(client, "commit")
-        self._renew = _Script(client, "renew")
-        self._start = _Script(client, "start")
-        self._finish = _Script(client, "finish")
-        self._reconcile = _Script(client, "reconcile")
-        self._deadletter = _Script(client, "deadletter")
+        self._repair = Script(client, "repair")
+        self._delete = Script(client, "delete")
+        self._queue_tiles = Script(client, "queue_tiles")
+        self._commit = Script(client, "commit")
+        self._renew = Script(client, "renew")
+        self._start = Script(client, "start")
+        self._finish = Script(client, "finish")
+        self._reconcile = Script(client, "reconcile")
+        self._deadletter = Script(client, "deadletter")
+        self._tilefail = Script(client, "tilefail")
 
     @classmethod
     def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
@@ -304,7 +314,8 @@ class Queue:
         scene, owner = (_s(x or "") for x in self.r.hmget(k_job(job), ["scene", "owner"]))
         keys = [k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job), k_scan(job),
                 k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene),
-                k_owner_jobs(owner), k_owner_live(owner)]  # fmt: skip
+                k_owner_jobs(owner), k_owner_live(owner), k_tile_log(job),
+                k_errors(job), k_fails(job), k_blocked(job)]  # fmt: skip
         return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
 
     def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
@@ -385,6 +396,7 @@ class Queue:
                     K_ASSEMBLE,
                     K_ACTIVE,
                     K_WAKE,
+                    k_tile_log(tile.job),
                 ],
                 args=[
                     tile.job,
@@ -406,10 +418,44 @@ class Queue:
         """Give up on a tile: record it, fail its job (the other jobs go on)."""
         self._deadletter(
             keys=[k_job(tile.job), k_tiles(tile.job), k_events(tile.job), K_EVENTS, K_ACTIVE,
-                  K_ASSEMBLE, K_DEAD, K_STATS, K_FINISHED],
+                  K_ASSEMBLE, K_DEAD, K_STATS, K_FINISHED, k_errors(tile.job)],
             args=[tile.job, tile.entry, tile.tile, tile.deliveries, consumer, repr(now_s()),
                   error],
         )  # fmt: skip
+
+    def tile_failed(self, tile: Tile, consumer: str, error: str, lease_ms: int,
+                    max_deliveries: int = MAX_DELIVERIES) -> str:  # fmt: skip
+        """A tile's render raised on this worker: 'released' (another worker will take it),
+        'blocked' (released, and this worker is now kept off the job), or 'dead' (delivered
+        max_deliveries times, or every live worker is kept off the job: dead-lettered, the job
+        failed)."""
+        keys = [k_tiles(tile.job), k_errors(tile.job), k_fails(tile.job), k_blocked(tile.job)]
+        args = [tile.entry, tile.tile, consumer, tile.deliveries, error, BLOCK_AFTER,
+                max_deliveries, lease_ms]  # fmt: skip
+        outcome = _s(self._tilefail(keys=keys, args=args))
+        if outcome == "blocked" and not self.unblocked_workers(tile.job):
+            error = f"every live worker failed tiles of this job; the last: {error}"
+            outcome = "dead"
+        if outcome == "dead":
+            self.dead_letter(tile, consumer, error)
+        return outcome
+
+    def blocked_workers(self, job: str) -> list[str]:
+        return sorted(_s(w) for w in self.r.smembers(k_blocked(job)))
+
+    def unblocked_workers(self, job: str) -> list[str]:
+        """The live workers not kept off the job."""
+        blocked = set(self.blocked_workers(job))
+        return [w["id"] for w in self.workers(since_s=600) if w["alive"] and w["id"] not in blocked]
+
+    def blocked_on(self, consumer: str, jobs: list[str]) -> set[str]:
+        """Which of the jobs keep this worker off (one round trip)."""
+        if not jobs:
+            return set()
+        p = self.r.pipeline(transaction=False)
+        for j in jobs:
+            p.sismember(k_blocked(j), consumer)
+        return {j for j, hit in zip(jobs, p.execute(), strict=True) if hit}
 
     # -- the service's side: reconciling and assembling -----------------------------------------
     def reconcile(self, job: str, batch: int = RECONCILE_BATCH) -> int:
@@ -475,13 +521,15 @@ class Queue:
         return int(self.r.scard(k_done(job)))
 
     # -- heartbeats -----------------------------------------------------------------------------
-    def heartbeat(self, worker: str, info: dict, ttl_s: float) -> None:
+    def heartbeat(self, worker: str, info: dict, ttl_s: float) -> bool:
+        """Write the worker's record and alive key; True once it was asked to drain."""
         now = now_s()
         p = self.r.pipeline(transaction=False)
         p.hset(k_worker(worker), mapping={**info, "heartbeat": repr(now)})
         p.set(k_alive(worker), "1", px=int(ttl_s * 1000))
         p.zadd(K_WORKERS, {worker: int(now * 1000)})
-        p.execute()
+        p.hget(k_worker(worker), "drain")
+        return p.execute()[-1] is not None
 
     def workers(self, since_s: float = 3600.0) -> list[dict]:
         """Workers seen in the last `since_s` seconds, each with `alive` from its TTL key."""
@@ -499,7 +547,8 @@ class Queue:
         """A worker that exits cleanly says so at once instead of waiting for its TTL, with its
         final counts."""
         self.r.delete(k_alive(worker))
-        self.r.hset(k_worker(worker), mapping={**(info or {}), "current": ""})
+        self.r.hset(k_worker(worker), mapping={**(info or {}), "current": "",
+                                               "exited_at": repr(now_s())})  # fmt: skip
 
     # -- events ---------------------------------------------------------------------------------
     def last_event_id(self, job: str | None = None) -> str:
