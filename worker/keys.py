@@ -58,6 +58,9 @@ from __future__ import annotations
 import re
 import secrets
 
+GROUP = "workers"  # the tile streams' consumer group (a name, like the keys')
+ALL_JOBS = 10_000  # the most live jobs the reconciler, the queue depth and the metrics look at
+
 
 # -- key names -----------------------------------------------------------------------------------
 def k_job(job: str) -> str:

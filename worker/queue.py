@@ -26,7 +26,10 @@ import redis
 
 from tracer.tiles import tile_grid
 
+from .farm_reads import FarmReads
 from .keys import (
+    ALL_JOBS,
+    GROUP,
     K_ACTIVE,
     K_ASSEMBLE,
     K_DEAD,
@@ -56,7 +59,6 @@ from .keys import (
     new_job_id,
 )
 
-GROUP = "workers"  # the tile streams' consumer group
 EVENTS_MAXLEN = 10_000  # the events streams' approximate cap (XADD MAXLEN ~), per job and farm
 WAKE_MAXLEN = 100  # rf:assemble:wake's cap (LTRIM)
 CONSTANTS = (GROUP, EVENTS_MAXLEN, WAKE_MAXLEN)  # the head of every script's ARGV (lua/lib.lua)
@@ -65,7 +67,6 @@ HEARTBEAT_S = 2.0  # a worker's heartbeat and lease-renewal period
 ALIVE_BEATS = 3  # a worker's alive key lasts this many heartbeat periods
 MAX_DELIVERIES = 5  # a tile delivered more often goes to the dead-letter stream
 BLOCK_AFTER = 3  # a worker on whom this many of a job's tiles raised is kept off the job
-ALL_JOBS = 10_000  # the most live jobs the reconciler and the queue depth look at
 RECONCILE_BATCH = 5_000  # the most stream entries + tile indices one reconcile call looks at
 SCAN_COUNT = 1_000  # HSCAN/SSCAN's COUNT: per-job reads in bounded steps
 CREATE_BATCH = 10_000  # tiles queued per round trip by create_job
@@ -152,7 +153,7 @@ class Script:
         return self._script(keys=keys, args=[*CONSTANTS, *args])
 
 
-class Queue:
+class Queue(FarmReads):
     """All of the farm's Redis operations. One instance per process (thread-safe: redis-py's
     client is a connection pool)."""
 
@@ -572,46 +573,5 @@ class Queue:
         return {keys[_s(key)]: [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for i, f in es]
                 for key, es in res or [] if es}  # fmt: skip
 
-    # -- metrics --------------------------------------------------------------------------------
-    def job_counts(self, limit: int = 100_000) -> dict[str, int]:
-        """Jobs per status (one pipelined HGET per job)."""
-        ids = self.job_ids(limit=limit)
-        p = self.r.pipeline(transaction=False)
-        for j in ids:
-            p.hget(k_job(j), "status")
-        counts: dict[str, int] = {}
-        for st in p.execute() if ids else []:
-            if st is not None:
-                counts[_s(st)] = counts.get(_s(st), 0) + 1
-        return counts
-
     def ping(self) -> bool:
         return bool(self.r.ping())
-
-    def stats(self) -> dict[str, float]:
-        return {_s(k): float(v) for k, v in self.r.hgetall(K_STATS).items()}
-
-    def queue_depth(self) -> int:
-        """Outstanding tiles (queued or being rendered) over all live jobs."""
-        p = self.r.pipeline(transaction=False)
-        jobs = self.active_jobs(limit=ALL_JOBS)
-        for j in jobs:
-            p.xlen(k_tiles(j))
-        return int(sum(p.execute())) if jobs else 0
-
-    def tile_states(self) -> dict[str, int]:
-        """Outstanding tiles of the live jobs by state: queued (no worker has it) and rendering
-        (a worker's lease: pending in the consumer group)."""
-        jobs = self.active_jobs(limit=ALL_JOBS)
-        p = self.r.pipeline(transaction=False)
-        for j in jobs:
-            p.xlen(k_tiles(j))
-            p.xpending(k_tiles(j), GROUP)
-        got = p.execute(raise_on_error=False) if jobs else []
-        total = sum(n for n in got[0::2] if isinstance(n, int))
-        rendering = sum(x["pending"] for x in got[1::2] if isinstance(x, dict))
-        return {"queued": total - rendering, "rendering": rendering}
-
-    def dead_letters(self, count: int = 100) -> list[dict]:
-        return [{_s(k): _s(v) for k, v in f.items()} | {"id": _s(i)}
-                for i, f in self.r.xrevrange(K_DEAD, count=count)]  # fmt: skip

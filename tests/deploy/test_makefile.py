@@ -13,7 +13,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-DEPS = ("pyproject.toml", "setup.py", "tracer/native/kernel.c")
+DEPS = (
+    "pyproject.toml",
+    "setup.py",
+    "tracer/native/kernel.c",
+    "tracer/native/embree4.h",
+    "tracer/native/scan.c",
+)  # the Makefile's install stamps depend on these
 
 pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="no make")
 
