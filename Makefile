@@ -39,7 +39,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# Debian's Chromium for the dashboard's browser tests (tests/service/test_dashboard.py drives it with
+# Debian's Chromium for the dashboard's browser tests (tests/service/dashboard/test_dashboard.py drives it with
 # playwright-python from the dev extra; never `playwright install`). Installs it when root (CI).
 browser:
 	@if [ "$$(id -u)" = 0 ]; then \

@@ -16,6 +16,8 @@ CHROMIUM = os.environ.get("RAYFARM_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 VIEWPORT = {"width": 1440, "height": 960}
+TILE = 16  # the dashboard tests' server's default tile size
+TIMEOUT_MS = 30_000  # a page's default wait
 
 
 def browser_missing() -> str | None:

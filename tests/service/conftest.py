@@ -1,6 +1,6 @@
 """The API tests' fixtures: one real uvicorn server per module (its assembler polling fast) on the
 private Redis, an admin client of it on a flushed Redis, and real worker threads. Modules that
-need another server (test_input.py, test_dashboard.py, ...) define their own."""
+need another server (test_input.py, dashboard/, ...) define their own."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 Chromium against a real farm on loopback (the private Redis, the real API in uvicorn, real
 worker subprocesses): pause/resume, retry, delete, priority and name from the job view; the
 tile tooltip and the slowest/failed table; drain; no clipped column at 1400 and 1920 px; dead
-workers leaving the list after the grace. The helpers are test_dashboard.py's."""
+workers leaving the list after the grace. Fixtures: conftest.py; helpers: test_dashboard.py."""
 
 from __future__ import annotations
 
@@ -11,12 +11,9 @@ import time
 
 import numpy as np
 import pytest
-from browser import VIEWPORT, launch, shot
-from farm_harness import HEARTBEAT_S, ApiServer, Workers
+from browser import shot
 from test_dashboard import (
     CANVAS,
-    TILE,
-    TIMEOUT_MS,
     assert_shows_final_image,
     browser_missing,
     open_dashboard,
@@ -29,7 +26,6 @@ from test_dashboard import (
 
 import worker.queue as queue_module
 from scenes import feature_scene
-from service.settings import Settings
 
 _missing = browser_missing()
 pytestmark = [
@@ -37,57 +33,9 @@ pytestmark = [
     pytest.mark.skipif(_missing is not None, reason=f"browser tests: {_missing}"),
 ]
 if _missing is None:
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
 GRACE_S = 60  # workers.js GRACE_S: a dead worker is listed this long after its last heartbeat
-
-
-# -- fixtures (as test_dashboard.py's: a server per module, a fresh page per test) ---------------
-@pytest.fixture(scope="module")
-def api_server(redis_server, tmp_path_factory):
-    settings = Settings(
-        redis_url=redis_server.url,
-        data_dir=tmp_path_factory.mktemp("dashboard-controls-data"),
-        default_tile=TILE,
-        assemble_interval_s=0.05,
-        keepalive_s=1.0,
-    )
-    server = ApiServer(settings).start()
-    yield server
-    server.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_playwright() as p:
-        b = launch(p)
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def api(api_server, redis_client):
-    with api_server.client() as client:
-        yield client
-
-
-@pytest.fixture
-def page(browser, api):
-    """A fresh page; a JavaScript error anywhere fails the test."""
-    context = browser.new_context(viewport=VIEWPORT)
-    page = context.new_page()
-    page.set_default_timeout(TIMEOUT_MS)
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
-
-
-@pytest.fixture
-def workers(redis_server, redis_client, tmp_path):
-    with Workers(redis_server.url, tmp_path / "workers", heartbeat_s=HEARTBEAT_S) as farm:
-        yield farm
 
 
 def failed_job(api, queue, doc: dict, error: str = "boom") -> tuple[dict, int]:

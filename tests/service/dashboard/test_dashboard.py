@@ -19,18 +19,17 @@ import httpx
 import numpy as np
 import pytest
 from browser import (
-    VIEWPORT,
+    TILE,
+    TIMEOUT_MS,
     WATCH_FRAMES_JS,
     browser_missing,
     canvas_pixels,
-    launch,
     shot,
     write_scene,
 )
-from farm_harness import HEARTBEAT_S, ROOT, ApiServer, Workers
+from farm_harness import ROOT, Workers
 
 from scenes import feature_scene
-from service.settings import Settings
 from tracer.imageio import read_image
 from tracer.tiles import tile_grid
 from worker.queue import Queue
@@ -44,10 +43,8 @@ pytestmark = [
     pytest.mark.skipif(_missing is not None, reason=f"browser tests: {_missing}"),
 ]
 if _missing is None:
-    from playwright.sync_api import expect, sync_playwright
+    from playwright.sync_api import expect
 
-TILE = 16
-TIMEOUT_MS = 30_000
 CANVAS = "#jv-canvas"
 
 
@@ -58,54 +55,6 @@ def slow_scene(width: int = 128, height: int = 96, spp: int = 64) -> dict:
     doc = feature_scene(width, height)
     doc["image"]["spp"] = spp
     return doc
-
-
-# -- fixtures ------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def api_server(redis_server, tmp_path_factory):
-    settings = Settings(
-        redis_url=redis_server.url,
-        data_dir=tmp_path_factory.mktemp("dashboard-data"),
-        default_tile=TILE,
-        assemble_interval_s=0.05,
-        keepalive_s=1.0,
-    )
-    server = ApiServer(settings).start()
-    yield server
-    server.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_playwright() as p:
-        b = launch(p)
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def api(api_server, redis_client):
-    with api_server.client() as client:
-        yield client
-
-
-@pytest.fixture
-def page(browser, api):
-    """A fresh page; a JavaScript error anywhere fails the test."""
-    context = browser.new_context(viewport=VIEWPORT)
-    page = context.new_page()
-    page.set_default_timeout(TIMEOUT_MS)
-    errors: list[str] = []
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    yield page
-    context.close()
-    assert not errors, f"JavaScript errors on the page: {errors}"
-
-
-@pytest.fixture
-def workers(redis_server, redis_client, tmp_path):
-    with Workers(redis_server.url, tmp_path / "workers", heartbeat_s=HEARTBEAT_S) as farm:
-        yield farm
 
 
 # -- helpers -------------------------------------------------------------------------------------
