@@ -33,7 +33,7 @@ def pytest_configure(config):
     )
     config.addinivalue_line(
         "markers",
-        "browser: drives Debian's headless Chromium (tests/service/dashboard/test_dashboard.py); skipped, "
+        "browser: drives Debian's headless Chromium (tests/service/dashboard/); skipped, "
         "saying why, where it is missing (`make browser`)",
     )
 
