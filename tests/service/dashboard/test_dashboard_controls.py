@@ -282,7 +282,7 @@ def test_a_dead_worker_leaves_the_list_after_the_grace(page, api_server, api, qu
     """Dead workers are listed, saying for how long there has been no heartbeat, until GRACE_S
     after their last one; older ones are not listed at all (nor sent: ?since_s=)."""
     fake_worker(queue, monkeypatch, "old-worker", GRACE_S + 5, 0.05)
-    fake_worker(queue, monkeypatch, "leaving-worker", GRACE_S - 3, 0.05)
+    fake_worker(queue, monkeypatch, "leaving-worker", GRACE_S - 20, 0.05)
     fake_worker(queue, monkeypatch, "recent-worker", 0, 0.05)
     time.sleep(0.1)  # the alive keys (50 ms) are gone
     ids = {w["id"]: w for w in api.get("/api/v1/workers").json()}
@@ -295,11 +295,14 @@ def test_a_dead_worker_leaves_the_list_after_the_grace(page, api_server, api, qu
     open_dashboard(page, api_server)
     leaving = page.locator("#workers tr[data-worker='leaving-worker']")
     expect(leaving).to_have_attribute("data-state", "gone")
-    expect(leaving.locator("td").nth(1)).to_have_text(re.compile(r"^gone: no heartbeat for 5\d s$"))
+    said = leaving.locator("td").nth(1)
+    expect(said).to_have_text(re.compile(r"^gone: no heartbeat for \d+ s$"))
+    # 40 s ago when written; the page (a sign-in on a loaded machine) takes some of the 20 s left
+    assert GRACE_S - 20 <= int(said.inner_text().split()[-2]) < GRACE_S
     expect(page.locator("#workers tr[data-worker='old-worker']")).to_have_count(0)
     expect(page.locator("#workers-count")).to_have_text("0 alive · 2 dead")
     shot(page, "workers-gone", "#workers-card")
-    expect(leaving).to_have_count(0, timeout=10_000)  # 60 s after its last heartbeat
+    expect(leaving).to_have_count(0, timeout=30_000)  # 60 s after its last heartbeat
     recent = page.locator("#workers tr[data-worker='recent-worker']")
     expect(recent).to_have_attribute("data-state", "gone")
     expect(recent.locator(".badge")).to_have_text("dead")
