@@ -123,3 +123,13 @@ def decode_image(data: bytes, suffix: str) -> np.ndarray:
         path = Path(tmp) / f"image{suffix}"
         path.write_bytes(data)
         return read_image(path)[0]
+
+
+def metric_values(text: str) -> dict[str, float]:
+    """Prometheus text as {sample name with labels: value} (comments left out)."""
+    out = {}
+    for line in text.splitlines():
+        if line and not line.startswith("#"):
+            name, _, value = line.rpartition(" ")
+            out[name] = float(value)
+    return out

@@ -19,6 +19,7 @@ from api_client import (
     DEADLINE_S,
     TILE,
     decode_image,
+    metric_values,
     read_sse,
     reference,
     submit,
@@ -122,7 +123,7 @@ def test_job_end_to_end(api, farm, queue, start_worker):
     assert workers["second"]["last_heartbeat"].endswith("Z") and workers["second"]["pid"]
     metrics = api.get("/metrics")
     assert metrics.status_code == 200 and metrics.headers["content-type"].startswith("text/plain")
-    values = _metrics(metrics.text)
+    values = metric_values(metrics.text)
     assert values["rayfarm_tiles_done_total"] == 9 + 4  # both jobs' tiles
     assert values['rayfarm_tile_seconds_bucket{le="+Inf"}'] == 13
     assert values["rayfarm_tile_seconds_count"] == 13
@@ -137,15 +138,6 @@ def test_job_end_to_end(api, farm, queue, start_worker):
 
 def _png(data: bytes) -> np.ndarray:
     return decode_image(data, ".png")
-
-
-def _metrics(text: str) -> dict[str, float]:
-    out = {}
-    for line in text.splitlines():
-        if line and not line.startswith("#"):
-            name, _, value = line.rpartition(" ")
-            out[name] = float(value)
-    return out
 
 
 def test_events_resume_with_last_event_id_after_the_api_restarts(

@@ -6,21 +6,12 @@ counting where the last stopped. A real API, a real worker, the real Redis."""
 from __future__ import annotations
 
 import pytest
-from api_client import TILE, submit, wait_status
+from api_client import TILE, metric_values, submit, wait_status
 from farm_harness import ApiServer
 
 from scenes import feature_scene
 from service.settings import Settings
 from worker.queue import JOB_SECONDS_BUCKETS, Queue
-
-
-def _values(text: str) -> dict[str, float]:
-    out = {}
-    for line in text.splitlines():
-        if line and not line.startswith("#"):
-            name, _, value = line.rpartition(" ")
-            out[name] = float(value)
-    return out
 
 
 def _farm(values: dict[str, float]) -> dict[str, float]:
@@ -52,7 +43,7 @@ def test_job_counters_duration_and_tile_states_survive_an_api_restart(
             tile = queue.take_new("test", [failed["id"]])
             queue.dead_letter(tile, "test", "a tile that cannot be rendered")
             assert queue.take_new("test", [live["id"]]) is not None
-            seen = _values(api.get("/metrics").text)
+            seen = metric_values(api.get("/metrics").text)
         rec = queue.job(done["id"])
         seconds = rec["finished_at"] - rec["created_at"]
         assert seen["rayfarm_jobs_submitted_total"] == 4
@@ -76,7 +67,7 @@ def test_job_counters_duration_and_tile_states_survive_an_api_restart(
         second = ApiServer(settings.model_copy(update={"assembler": False})).start()
         try:
             with second.client() as other:
-                assert _farm(_values(other.get("/metrics").text)) == _farm(seen)
+                assert _farm(metric_values(other.get("/metrics").text)) == _farm(seen)
         finally:
             second.stop()
     finally:
@@ -84,9 +75,9 @@ def test_job_counters_duration_and_tile_states_survive_an_api_restart(
     again = ApiServer(settings).start()  # the API restarted: the counters go on
     try:
         with again.client() as api:
-            assert _farm(_values(api.get("/metrics").text)) == _farm(seen)
+            assert _farm(metric_values(api.get("/metrics").text)) == _farm(seen)
             submit(api, feature_scene(16, 16), tile_size=16)
-            after = _values(api.get("/metrics").text)
+            after = metric_values(api.get("/metrics").text)
         assert after["rayfarm_jobs_submitted_total"] == 5
     finally:
         again.stop()
