@@ -87,8 +87,9 @@ class Assembler:
             log.exception("job %s: cannot write its image; will retry", job)
 
     def assemble(self, job: str) -> str:
-        """Stitch and write the job's images, then mark it done. Returns what happened:
-        done, incomplete, gone, failed or the job's (finished) status."""
+        """Stitch and write the job's images, then mark it done (a progressive job with passes
+        to go: start the next). Returns what happened: done, next pass, incomplete, gone,
+        failed or the job's (finished) status."""
         rec = self.queue.job(job)
         if rec is None:
             return "gone"
@@ -98,6 +99,14 @@ class Assembler:
         if self.queue.committed_count(job) < total:
             self.queue.reconcile(job)  # re-queues whatever is missing
             return "incomplete"
+        if rec["progressive"] and rec["pass"] < rec["passes"] and not rec["finishing"]:
+            # a pass is over: the next one, its tiles most expensive first (worker/schedule.py)
+            if self.queue.start_next_pass(job, rec["pass"], now_s()) > 0:
+                log.info("job %s: pass %d of %d done", job, rec["pass"], rec["passes"])
+                return "next pass"
+            rec = self.queue.job(job)  # settled early, told to finish, or started elsewhere
+            if rec is None or self.queue.committed_count(job) < total:
+                return "incomplete"
         width, height, size = rec["width"], rec["height"], rec["tile_size"]
         missing = sorted(set(range(total)) - self.queue.pixel_tiles(job))
         if missing:  # committed, but their pixels are gone: render them again, never black

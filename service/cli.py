@@ -69,6 +69,9 @@ def add_commands(sub) -> None:
     s.add_argument("--tile-size", type=int)
     s.add_argument("--priority", type=int)
     s.add_argument("--name")
+    s.add_argument("--progressive", action="store_true",
+                   help="the whole image early, then sharper pass by pass (end it when it is "
+                   "good enough: rayfarm jobs finish ID)")  # fmt: skip
     add_token_command(sub)
     add_jobs_command(sub)
 

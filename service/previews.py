@@ -11,9 +11,13 @@ import threading
 from collections import OrderedDict
 from collections.abc import Iterator
 
+import numpy as np
+
+from tracer.tiles import tile_grid
+from worker.pixels import decode_spp
 from worker.queue import Queue
 
-from .imaging import preview_png
+from .imaging import Downscaler, preview_png, preview_scale
 
 MiB = 1024 * 1024
 READ_BYTES = 8 * MiB  # tile pixels read from Redis at a time (at least one tile)
@@ -26,6 +30,24 @@ def tile_batches(queue: Queue, job: str, tiles_total: int, tile_size: int) -> It
     for start in range(0, tiles_total, per):
         tiles = list(range(start, min(tiles_total, start + per)))
         yield from zip(tiles, queue.some_tile_pixels(job, tiles), strict=True)
+
+
+def build_samples_map(queue: Queue, rec: dict) -> bytes:
+    """A progressive job's convergence map: each pixel's samples so far over the most any pixel
+    may take (white: max_spp), grey PNG at the preview's size; the checkerboard where no pass has
+    been."""
+    width, height, size = rec["width"], rec["height"], rec["tile_size"]
+    shrink = Downscaler(width, height, preview_scale(width, height))
+    rects = tile_grid(width, height, size)
+    per = max(1, READ_BYTES // (4 * size * size))
+    top = max(1, rec.get("max_spp") or rec["spp"])
+    for start in range(0, len(rects), per):
+        tiles = list(range(start, min(len(rects), start + per)))
+        for t, data in zip(tiles, queue.some_tile_spp(rec["id"], tiles), strict=True):
+            if data is not None:
+                spp = decode_spp(data, rects[t]).astype(np.float32) / top
+                shrink.add(rects[t], np.repeat(spp[:, :, None], 3, axis=2))
+    return shrink.png()
 
 
 def build_preview(queue: Queue, rec: dict) -> bytes:
@@ -41,11 +63,11 @@ class PreviewCache:
     def __init__(self, capacity: int = 32, max_bytes: int = 64 * MiB) -> None:
         self.capacity = capacity
         self.max_bytes = max_bytes
-        self._items: OrderedDict[str, tuple[int, bytes]] = OrderedDict()
+        self._items: OrderedDict[str, tuple[object, bytes]] = OrderedDict()
         self._lock = threading.Lock()
         self._builds = threading.BoundedSemaphore(BUILDS)
 
-    def get(self, job: str, tiles_done: int) -> bytes | None:
+    def get(self, job: str, tiles_done: object) -> bytes | None:
         with self._lock:
             item = self._items.get(job)
             if item is None or item[0] != tiles_done:
@@ -53,7 +75,7 @@ class PreviewCache:
             self._items.move_to_end(job)
             return item[1]
 
-    def put(self, job: str, tiles_done: int, png: bytes) -> None:
+    def put(self, job: str, tiles_done: object, png: bytes) -> None:
         with self._lock:
             self._items[job] = (tiles_done, png)
             self._items.move_to_end(job)
@@ -68,7 +90,7 @@ class PreviewCache:
     def get_or_build(self, queue: Queue, rec: dict) -> bytes:
         """The cached preview of the job as of `rec`, else one built now (BUILDS at a time; a
         request that waited for another's build of the same preview takes it from the cache)."""
-        job, done = rec["id"], rec["tiles_done"]
+        job, done = rec["id"], (rec.get("pass", 1), rec["tiles_done"])  # a new pass: a new image
         png = self.get(job, done)
         if png is None:
             with self._builds:

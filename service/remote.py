@@ -141,6 +141,7 @@ def submit(
     tile_size: int | None = None,
     priority: int | None = None,
     name: str | None = None,
+    progressive: bool = False,
 ) -> int:
     """Upload a scene; optionally wait with a progress bar and download the image."""
     path = Path(scene)
@@ -156,6 +157,8 @@ def submit(
         return 2
     fields = {k: str(v) for k, v in (("tile_size", tile_size), ("priority", priority),
                                      ("name", name or path.stem)) if v is not None}  # fmt: skip
+    if progressive:
+        fields["progressive"] = "true"
     files = [("scene", (path.name, body, kind))]
     files += [("assets", (rel, data, "application/octet-stream")) for rel, data in assets]
     with Remote(server, resolve_token(token)) as farm:
@@ -164,7 +167,8 @@ def submit(
             if r.status_code != 201:
                 return refused(f"submitting {scene}", r)
             job = r.json()
-            print(f"job {job['id']} queued: {job['tiles_total']} tiles; {farm.server}/",
+            passes = f", {job['passes']} passes" if job.get("progressive") else ""
+            print(f"job {job['id']} queued: {job['tiles_total']} tiles{passes}; {farm.server}/",
                   flush=True)  # fmt: skip
             if not (wait or output):
                 return 0
@@ -199,11 +203,13 @@ def interrupted_message(job: str, server: str) -> str:
 
 def _wait(farm: Remote, job: dict) -> dict | None:
     """The job once finished, following it with a progress bar; None if it went away. Says
-    so, once, while the job waits in the queue for a worker."""
+    so, once, while the job waits in the queue for a worker. The bar shows the API's progress
+    and eta_s (one ETA, the job view's and the list's), and a progressive job's pass."""
     from tqdm import tqdm
 
     said_queued = False
-    with tqdm(total=job["tiles_total"], unit="tile", desc=job["id"], mininterval=0.5) as bar:
+    fmt = "{desc}: {percentage:3.0f}%|{bar}| {postfix}"
+    with tqdm(total=1000, desc=job["id"], mininterval=0.5, bar_format=fmt) as bar:
         while True:
             r = farm.http.get(f"/jobs/{job['id']}", timeout=30)
             if r.status_code != 200:
@@ -214,16 +220,29 @@ def _wait(farm: Remote, job: dict) -> dict | None:
                 bar.write(f"job {job['id']} is queued, waiting for a worker (no tile rendered "
                           "yet)", file=sys.stderr)  # fmt: skip
                 said_queued = True
-            bar.update(job["tiles_done"] - bar.n)
+            bar.update(int(job["progress"] * 1000) - bar.n)
+            bar.set_postfix_str(progress_note(job), refresh=False)
             if job["status"] in FINISHED:
                 return job
             time.sleep(0.3)
 
 
+def progress_note(job: dict) -> str:
+    """`tiles 12/80, pass 2/5, 41 s left` (the API's numbers; `rayfarm jobs` shows the same)."""
+    parts = [f"tiles {job['tiles_done']}/{job['tiles_total']}"]
+    if job.get("progressive"):
+        parts.append(f"pass {min(job['pass'] + 1, job['passes'])}/{job['passes']}"
+                     + (", finishing" if job.get("finishing") else ""))  # fmt: skip
+    eta = job.get("eta_s")
+    parts.append(f"{eta:.0f} s left" if eta is not None else "time left unknown")
+    return ", ".join(parts)
+
+
 def cmd_submit(args) -> int:
     out = Path(args.output) if args.output else None
     return submit(args.scene, args.server, token=args.token, wait=args.wait, output=out,
-                  tile_size=args.tile_size, priority=args.priority, name=args.name)  # fmt: skip
+                  tile_size=args.tile_size, priority=args.priority, name=args.name,
+                  progressive=args.progressive)  # fmt: skip
 
 
 # -- rayfarm token --------------------------------------------------------------------------------

@@ -2,7 +2,8 @@
 
     rayfarm jobs                          the jobs, newest first
     rayfarm jobs show ID                  one job, and its tiles by state
-    rayfarm jobs cancel|pause|resume|retry|rm ID
+    rayfarm jobs cancel|pause|resume|retry|finish|rm ID   (finish: a progressive job ends
+                                          after its current pass)
     rayfarm jobs priority ID N
 
 All take --server (RAYFARM_SERVER) and --token (RAYFARM_TOKEN; else rayfarm up's admin.token).
@@ -17,14 +18,16 @@ import httpx
 
 from .remote import Remote, add_client_options, refused, resolve_token, unreachable
 
-ACTIONS = {"cancel": "cancel", "pause": "pause", "resume": "resume", "retry": "retry"}
+ACTIONS = {"cancel": "cancel", "pause": "pause", "resume": "resume", "retry": "retry",
+           "finish": "finish"}  # fmt: skip
 VERBS = ("list", "show", *ACTIONS, "rm", "priority")
-USAGE = "rayfarm jobs [list | show ID | cancel|pause|resume|retry|rm ID | priority ID N]"
+USAGE = ("rayfarm jobs [list | show ID | cancel|pause|resume|retry|finish|rm ID | "
+         "priority ID N]")  # fmt: skip
 
 
 def add_jobs_command(sub) -> None:
-    j = sub.add_parser("jobs", help="list jobs; show, cancel, pause, resume, retry, rm one; "
-                       "change its priority", usage=USAGE)  # fmt: skip
+    j = sub.add_parser("jobs", help="list jobs; show, cancel, pause, resume, retry, finish, rm "
+                       "one; change its priority", usage=USAGE)  # fmt: skip
     j.add_argument("verb", nargs="?", default="list", choices=VERBS)
     j.add_argument("args", nargs="*", help="ID, and N for priority")
     add_client_options(j)
@@ -33,8 +36,10 @@ def add_jobs_command(sub) -> None:
 def _row(job: dict) -> str:
     pct = f"{job['progress']:.0%}"
     eta = f"{job['eta_s']:.0f} s" if job.get("eta_s") is not None else "-"
+    passes = f"{job['pass']}/{job['passes']}" if job.get("progressive") else "-"
     return (f"{job['id']:<13} {job['status']:<10} {pct:>5} {job['tiles_done']:>6}/"
-            f"{job['tiles_total']:<6} {job['priority']:>5} {eta:>8}  {job['name']}")  # fmt: skip
+            f"{job['tiles_total']:<6} {passes:>6} {job['priority']:>5} {eta:>8}  "
+            f"{job['name']}")  # fmt: skip
 
 
 def cmd_jobs(args) -> int:
@@ -56,7 +61,8 @@ def _run(farm: Remote, verb: str, rest: list[str]) -> int:
         r = http.get("/jobs", params={"limit": 1000})
         if r.status_code != 200:
             return refused("listing jobs", r)
-        print(f"{'ID':<13} {'STATUS':<10} {'DONE':>5} {'TILES':>13} {'PRIO':>5} {'ETA':>8}  NAME")
+        print(f"{'ID':<13} {'STATUS':<10} {'DONE':>5} {'TILES':>13} {'PASSES':>6} {'PRIO':>5} "
+              f"{'ETA':>8}  NAME")  # fmt: skip
         for job in r.json():
             print(_row(job))
         return 0

@@ -22,6 +22,7 @@ ENV = {
     "RAYFARM_MAX_ZIP_ENTRIES": "max_zip_entries",
     "RAYFARM_DEFAULT_TILE": "default_tile",
     "RAYFARM_ASSEMBLER": "assembler",
+    "RAYFARM_PROBE_TILES": "probe_tiles",
     # retention
     "RAYFARM_JOB_TTL_S": "job_ttl_s",
     # what one job may cost (service/limits.py), and how long a slow client may take
@@ -54,6 +55,10 @@ class Settings(BaseModel):
     max_zip_entries: int = Field(1000, ge=1)
     default_tile: int = Field(64, ge=1, le=MAX_TILE)
     assembler: bool = True  # run the assembler thread in this process
+    # a job of at least this many tiles (not progressive: its first pass measures) starts with
+    # a cost probe, and its tiles go out most expensive first (worker/schedule.py); a smaller
+    # one's go in row order (the probe's round trip and ~0.6 ms a tile would outweigh it)
+    probe_tiles: int = Field(64, ge=2)
     assemble_interval_s: float = Field(0.25, gt=0)  # assembler's longest wait (wake-ups end it)
     reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles
     keepalive_s: float = Field(15.0, gt=0)  # SSE comment line period

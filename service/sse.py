@@ -46,7 +46,12 @@ def format_event(event_id: str, fields: dict[str, str]) -> tuple[str, str]:
             "rect": json.loads(fields["rect"]) if fields.get("rect") else None,
             "worker": fields.get("worker", ""),
             "tiles_done": int(fields.get("tiles_done", 0)),
+            "pass": int(fields.get("pass") or 1),
         }
+    elif kind == "pass":  # a progressive job's pass is over
+        data = {"pass": int(fields.get("pass") or 0), "passes": int(fields.get("passes") or 0)}
+        if "job" in fields:
+            data["job"] = fields["job"]
     elif kind == "status":
         data = {"status": fields.get("status", ""), "error": fields.get("error") or None}
         if "job" in fields:

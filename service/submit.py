@@ -19,12 +19,13 @@ from pathlib import Path, PurePosixPath
 from tracer.identity import canonical_json, mesh_files, scene_hash
 from tracer.loaders.meshes import check_meshes
 from tracer.loading import load_scene
+from tracer.passes import pass_count
 from tracer.scene import Scene, SceneError
 from worker import scene_cache
 from worker.queue import Queue
 
 from .errors import ApiError, error_at
-from .limits import check_cost, check_live_jobs
+from .limits import check_cost, check_live_jobs, tile_count
 from .settings import Settings
 from .uploads import JobOptions, Upload
 
@@ -168,4 +169,8 @@ def submit_job(
         spp=image.spp,
         max_depth=image.max_depth,
         owner=owner,
+        passes=pass_count(image) if options.progressive else 0,
+        probe=tile_count(image.width, image.height, options.tile_size) >= settings.probe_tiles,
+        adaptive=image.adaptive is not None,
+        max_spp=image.adaptive.max_spp if image.adaptive is not None else image.spp,
     )

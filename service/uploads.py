@@ -62,6 +62,7 @@ class JobOptions:
     tile_size: int
     priority: int = 0
     name: str = ""
+    progressive: bool = False
 
 
 # -- content types and sizes -------------------------------------------------------------------
@@ -314,8 +315,21 @@ def _int_field(value: int | str | None, loc: str, lo: int, hi: int, default: int
     return n
 
 
-def parse_options(fields: Mapping[str, int | str | None], default_tile: int) -> JobOptions:
-    """tile_size (1..MAX_TILE), priority (PRIORITY) and name (at most 200 characters)."""
+TRUE, FALSE = ("true", "1", "yes", "on"), ("false", "0", "no", "off")
+
+
+def _bool_field(value: bool | int | str | None, loc: str) -> bool:
+    if value is None or isinstance(value, bool):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in TRUE or text in FALSE or not text:
+        return text in TRUE
+    raise error_at(422, loc, f"expected true or false, got {value!r}")
+
+
+def parse_options(fields: Mapping[str, bool | int | str | None], default_tile: int) -> JobOptions:
+    """tile_size (1..MAX_TILE), priority (PRIORITY), name (at most 200 characters) and
+    progressive (true or false)."""
     name = str(fields.get("name") or "").strip()
     if len(name) > MAX_NAME:
         raise error_at(422, "name", f"at most {MAX_NAME} characters, got {len(name)}")
@@ -323,4 +337,5 @@ def parse_options(fields: Mapping[str, int | str | None], default_tile: int) -> 
         tile_size=_int_field(fields.get("tile_size"), "tile_size", 1, MAX_TILE, default_tile),
         priority=_int_field(fields.get("priority"), "priority", *PRIORITY, 0),
         name=name,
+        progressive=_bool_field(fields.get("progressive"), "progressive"),
     )

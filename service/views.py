@@ -8,6 +8,7 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from tracer.passes import fixed_bounds
 from worker.queue import FINISHED
 
 
@@ -22,8 +23,17 @@ class Job(BaseModel):
     status: str = Field(description="queued, rendering, paused, done, failed or cancelled")
     tiles_total: int
     tiles_done: int
-    progress: float = Field(description="tiles_done / tiles_total, 0..1")
-    eta_s: float | None = Field(description="seconds left at the rate since started_at")
+    progress: float = Field(
+        description="the share of the job's estimated work done, 0..1: by the tiles' measured "
+        "or probed costs (tiles_done / tiles_total until there are any)")
+    eta_s: float | None = Field(
+        description="seconds left: the pass's remaining predicted cost at its rate so far, and "
+        "a progressive job's later passes as its tiles predict them")  # fmt: skip
+    progressive: bool = Field(False, description="rendered in passes (POST /jobs?progressive)")
+    pass_: int = Field(1, alias="pass", description="passes finished (1 for a job that is not "
+                       "progressive)")  # fmt: skip
+    passes: int = Field(1, description="passes planned; fewer when every tile settles early")
+    finishing: bool = Field(False, description="asked to end after its current pass")
     created_at: str | None
     started_at: str | None
     finished_at: str | None
@@ -131,12 +141,58 @@ def iso(ts: float | None) -> str | None:
     return datetime.fromtimestamp(ts, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
 
+def pass_fraction(rec: dict[str, Any]) -> float:
+    """The share of the current pass done: its tiles' predicted costs (the probe's, or the pass
+    before's) committed over all, or tiles_done / tiles_total while there are no predictions."""
+    total, done = rec["tiles_total"], rec["tiles_done"]
+    if rec.get("cost_total", 0.0) > 0.0 and rec.get("cost_done", 0.0) > 0.0:
+        return min(1.0, rec["cost_done"] / rec["cost_total"])
+    return done / total if total else 0.0
+
+
+def later_passes(rec: dict[str, Any]) -> float:
+    """A progressive job's passes after the current one, as a multiple of the current one's
+    cost: a fixed spp's passes trace 1, 1, 2, 4, ... samples per pixel (exact); an adaptive
+    job's each cost r times the one before, r what the pass's committed tiles predict for their
+    next pass per second they took (pass_next / pass_seconds)."""
+    current = rec["pass"] + 1 if rec.get("progressive") else rec["passes"]
+    if not rec.get("progressive") or rec.get("finishing") or current >= rec["passes"]:
+        return 0.0
+    if not rec.get("adaptive"):
+        bounds = [0] + fixed_bounds(rec["spp"])
+        counts = [b - a for a, b in zip(bounds, bounds[1:], strict=False)]
+        return sum(counts[current:]) / counts[current - 1]
+    if rec.get("pass_seconds", 0.0) <= 0.0:
+        return 0.0
+    r = rec["pass_next"] / rec["pass_seconds"]
+    return sum(r**k for k in range(1, rec["passes"] - current + 1))
+
+
 def eta_seconds(rec: dict[str, Any], now: float) -> float | None:
-    """(total − done) × elapsed / done since started_at; None before a tile or once finished."""
-    done, total, started = rec["tiles_done"], rec["tiles_total"], rec["started_at"]
-    if rec["status"] in FINISHED or not done or started is None:
+    """Seconds left: the current pass's cost left (pass_fraction) at its rate since it started,
+    plus the later passes (later_passes) at the same rate; None before a tile or once
+    finished. One value for the job view, the list and `rayfarm submit --wait`."""
+    started = rec.get("pass_started_at") or rec["started_at"]
+    if rec["status"] in FINISHED or started is None or rec["started_at"] is None:
         return None
-    return max(0.0, (total - done) * max(0.0, now - started) / done)
+    frac = pass_fraction(rec)
+    if frac <= 0.0:
+        return None
+    whole = max(0.0, now - started) / frac  # the current pass's wall time, predicted
+    return max(0.0, whole * (1.0 - frac) + whole * later_passes(rec))
+
+
+def progress(rec: dict[str, Any], eta: float | None, now: float) -> float:
+    """0..1: the current pass's share for a job of one pass, else the share of the time since
+    started_at that the ETA says is done."""
+    if rec["status"] == "done":
+        return 1.0
+    if not rec.get("progressive"):
+        return pass_fraction(rec)
+    if eta is None or rec["started_at"] is None:
+        return 0.0
+    spent = max(0.0, now - rec["started_at"])
+    return spent / (spent + eta) if spent + eta > 0 else 0.0
 
 
 def job_view(rec: dict[str, Any], now: float | None = None,
@@ -144,14 +200,19 @@ def job_view(rec: dict[str, Any], now: float | None = None,
     """A Queue.job record as the API's Job JSON; `behind`: the job it is queued behind."""
     now = time.time() if now is None else now
     total = rec["tiles_total"]
+    eta = None if behind else eta_seconds(rec, now)
     return {
         "id": rec["id"],
         "name": rec["name"],
         "status": rec["status"],
         "tiles_total": total,
         "tiles_done": rec["tiles_done"],
-        "progress": rec["tiles_done"] / total if total else 0.0,
-        "eta_s": None if behind else eta_seconds(rec, now),
+        "progress": progress(rec, eta_seconds(rec, now), now),
+        "eta_s": eta,
+        "progressive": bool(rec.get("progressive")),
+        "pass": rec.get("pass", 1),
+        "passes": rec.get("passes", 1),
+        "finishing": bool(rec.get("finishing")),
         "created_at": iso(rec["created_at"]),
         "started_at": iso(rec["started_at"]),
         "finished_at": iso(rec["finished_at"]),

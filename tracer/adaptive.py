@@ -33,6 +33,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .passes import Samples
 from .sampling import BATCH_SAMPLES, progressive_offsets
 from .tiles import Rect
 from .whitted import trace
@@ -105,20 +106,16 @@ def neighbour_contrast(means: np.ndarray) -> np.ndarray:
     return out
 
 
-def render_tile_adaptive(
+def adaptive_first(
     world: World,
     rect: Rect,
     stats: dict,
     min_spp: int,
     max_spp: int,
     threshold: float,
-    spp_map: np.ndarray | None = None,
     should_stop: Callable[[], bool] | None = None,
-) -> np.ndarray:
-    """Linear RGB float32 (h, w, 3) of the pixels of rect, adaptively sampled (module docstring).
-
-    `spp_map`, when given (h, w) int, receives each pixel's sample count. `should_stop`, when
-    given, is asked between batches of samples; True raises RenderStopped."""
+) -> Samples:
+    """The first pass (module docstring, 1 and 2): min_spp samples in every pixel of rect."""
     if not 2 <= min_spp <= max_spp:
         raise ValueError(f"need 2 <= min_spp <= max_spp, got {min_spp}, {max_spp}")
     # the first pass over the tile and its one-pixel border (the border only where the image is,
@@ -144,22 +141,60 @@ def render_tile_adaptive(
     total, total2 = s1[inner], s2[inner]
     n = np.full(rect.size, min_spp, np.int64)
     err = np.maximum(spread(total, total2, n), contrast) / min_spp
-    rows = np.repeat(np.arange(rect.y0, rect.y1), rect.width)
-    cols = np.tile(np.arange(rect.x0, rect.x1), rect.height)
     if threshold == 0.0:  # every pixel to max_spp, whatever its estimate (even 0)
         err = np.full(rect.size, np.inf)
     live = np.flatnonzero((err > threshold) & (n < max_spp))
-    done = min_spp  # samples every live pixel has: all start at min_spp and double together
-    while live.size:
-        count = min(done, max_spp - done)
-        a1, a2 = sample_sums(world, rows[live], cols[live], done, count, stats, should_stop)
-        total[live] += a1
-        total2[live] += a2
-        done += count
-        n[live] = done
-        err = spread(total[live], total2[live], n[live]) / done
-        live = live[((err > threshold) | (threshold == 0.0)) & (done < max_spp)]
+    pixels = (total / n[:, None]).astype(np.float32).reshape(rect.height, rect.width, 3)
+    spp = n.reshape(rect.height, rect.width)
+    return Samples(min_spp, live, total[live], total2[live], pixels, spp)
+
+
+def adaptive_round(
+    world: World,
+    rect: Rect,
+    state: Samples,
+    stats: dict,
+    max_spp: int,
+    threshold: float,
+    should_stop: Callable[[], bool] | None = None,
+) -> Samples:
+    """One round (module docstring, 3): every live pixel's count doubles (capped at max_spp);
+    the pixels whose estimate is still above threshold stay live."""
+    live, done = state.live, state.done
+    count = min(done, max_spp - done)
+    rows = live // rect.width + rect.y0
+    cols = live % rect.width + rect.x0
+    a1, a2 = sample_sums(world, rows, cols, done, count, stats, should_stop)
+    total = state.total + a1
+    total2 = state.total2 + a2
+    done += count
+    pixels = state.pixels.copy()
+    spp = state.spp.copy()
+    pixels.reshape(-1, 3)[live] = (total / done).astype(np.float32)
+    spp.reshape(-1)[live] = done
+    err = spread(total, total2, np.full(live.size, done, np.int64)) / done
+    keep = ((err > threshold) | (threshold == 0.0)) & (done < max_spp)
+    return Samples(done, live[keep], total[keep], total2[keep], pixels, spp)
+
+
+def render_tile_adaptive(
+    world: World,
+    rect: Rect,
+    stats: dict,
+    min_spp: int,
+    max_spp: int,
+    threshold: float,
+    spp_map: np.ndarray | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> np.ndarray:
+    """Linear RGB float32 (h, w, 3) of the pixels of rect, adaptively sampled (module docstring):
+    the first pass, then rounds until no pixel is live.
+
+    `spp_map`, when given (h, w) int, receives each pixel's sample count. `should_stop`, when
+    given, is asked between batches of samples; True raises RenderStopped."""
+    state = adaptive_first(world, rect, stats, min_spp, max_spp, threshold, should_stop)
+    while state.live.size:
+        state = adaptive_round(world, rect, state, stats, max_spp, threshold, should_stop)
     if spp_map is not None:
-        spp_map[...] = n.reshape(rect.height, rect.width)
-    out = (total / n[:, None]).astype(np.float32)
-    return out.reshape(rect.height, rect.width, 3)
+        spp_map[...] = state.spp
+    return state.pixels

@@ -1,10 +1,10 @@
 """The farm's numbers read from Redis for /metrics and the tests: jobs by status, the farm's
-counters, outstanding tiles by state, dead letters. A base of worker.queue.Queue (the read side
-of the same protocol; the keys are worker/keys.py's)."""
+counters, outstanding tiles by state, dead letters; and the events streams. A base of
+worker.queue.Queue (the read side of the same protocol; the keys are worker/keys.py's)."""
 
 from __future__ import annotations
 
-from .keys import ALL_JOBS, GROUP, K_DEAD, K_STATS, k_job, k_tiles
+from .keys import ALL_JOBS, GROUP, K_DEAD, K_EVENTS, K_STATS, k_events, k_job, k_tiles
 
 
 def _s(x) -> str:
@@ -53,3 +53,25 @@ class FarmReads:
     def dead_letters(self, count: int = 100) -> list[dict]:
         return [{_s(k): _s(v) for k, v in f.items()} | {"id": _s(i)}
                 for i, f in self.r.xrevrange(K_DEAD, count=count)]  # fmt: skip
+
+    # -- events ---------------------------------------------------------------------------------
+    def last_event_id(self, job: str | None = None) -> str:
+        """The newest event's id ("0-0" for none): where a new listener starts."""
+        last = self.r.xrevrange(k_events(job) if job else K_EVENTS, count=1)
+        return _s(last[0][0]) if last else "0-0"
+
+    def events(self, job: str | None, last_id: str = "0-0", block_ms: int = 15_000):
+        """[(event id, {field: value})] after last_id, waiting up to block_ms."""
+        key = k_events(job) if job else K_EVENTS
+        res = self.r.xread({key: last_id}, count=500, block=block_ms)
+        return [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for _, es in res or [] for i, f in es]
+
+    def events_of(self, cursors: dict[str | None, str], block_ms: int | None = None) -> dict:
+        """Several events streams in one XREAD: {job (None: the farm's): last id} → {job:
+        [(event id, {field: value})]} for those with events after their id, waiting up to
+        block_ms for any. The API's one stream reader (service/streams.py) waits here."""
+        keys = {(k_events(j) if j else K_EVENTS): j for j in cursors}
+        res = self.r.xread({k_events(j) if j else K_EVENTS: c for j, c in cursors.items()},
+                           count=500, block=block_ms)  # fmt: skip
+        return {keys[_s(key)]: [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for i, f in es]
+                for key, es in res or [] if es}  # fmt: skip

@@ -107,6 +107,27 @@ def k_blocked(job: str) -> str:
     return f"rf:job:{job}:blocked"
 
 
+def k_state(job: str) -> str:
+    """A progressive job's tiles between passes: what the next pass needs (worker/pixels.py)."""
+    return f"rf:job:{job}:state"
+
+
+def k_spp(job: str) -> str:
+    """Samples per pixel of each committed tile of a progressive job (the convergence map)."""
+    return f"rf:job:{job}:spp"
+
+
+def k_settled(job: str) -> str:
+    """A progressive job's tiles that no later pass refines."""
+    return f"rf:job:{job}:settled"
+
+
+def k_cost(job: str) -> str:
+    """Each queued tile's predicted cost (the probe's or the pass before's): the schedule and
+    the ETA's."""
+    return f"rf:job:{job}:cost"
+
+
 def k_scene(scene: str) -> str:
     return f"rf:scene:{scene}"
 

@@ -22,11 +22,23 @@ from dataclasses import dataclass, replace
 import redis
 
 from tracer import native
+from tracer.cost import probe_costs
+from tracer.progressive import next_samples, render_pass
 from tracer.render import RenderStopped, render_tile
+from tracer.tiles import tile_grid
 from tracer.whitted import RAY_KINDS, new_stats
 
-from .pixels import encode_pixels
-from .queue import ALIVE_BEATS, BLOCK_AFTER, HEARTBEAT_S, LEASE_MS, MAX_DELIVERIES, Queue, Tile
+from .pixels import decode_state, encode_pixels, encode_spp, encode_state
+from .queue import (
+    ALIVE_BEATS,
+    BLOCK_AFTER,
+    HEARTBEAT_S,
+    LEASE_MS,
+    MAX_DELIVERIES,
+    PROBE,
+    Queue,
+    Tile,
+)
 from .scene_cache import SceneCache
 
 log = logging.getLogger("rayfarm.worker")
@@ -199,8 +211,18 @@ class Worker:
             return "failed"
         try:
             _raise_hook(tile)
+            if tile.tile == PROBE:  # the job's cost probe: its tiles, queued by cost
+                costs = probe_costs(world, tile_grid(tile.x1, tile.y1, self.q.tile_size(tile)))
+                self.q.end_probe(tile, self.id, costs.tolist())
+                with self._lock:
+                    self.current = None
+                return "probed"
             stats = new_stats()
-            pixels = render_tile(world, tile.rect, stats, self._should_stop(tile))
+            extra: dict = {}
+            if tile.progressive:
+                pixels, extra = self._render_pass(world, tile, stats, start)
+            else:
+                pixels = render_tile(world, tile.rect, stats, self._should_stop(tile))
             seconds = time.perf_counter() - start
             data = encode_pixels(pixels, tile.rect)
         except redis.RedisError:
@@ -225,7 +247,7 @@ class Worker:
             return "failed"
         rays = int(sum(stats[k] for k in RAY_KINDS))
         with self._lock:  # no renewal may run between the commit and forgetting the tile
-            outcome = self.q.commit(tile, self.id, data, rays, seconds)
+            outcome = self.q.commit(tile, self.id, data, rays, seconds, **extra)
             self.current = None
         if outcome == "committed":
             self.tiles_done += 1
@@ -234,6 +256,23 @@ class Worker:
         else:
             log.info("job %s tile %d: result %s, discarded", tile.job, tile.tile, outcome)
         return outcome
+
+    def _render_pass(self, world, tile: Tile, stats: dict, start: float):
+        """A progressive job's tile: its pass from the state the pass before left in Redis.
+        Returns its pixels and commit's progressive arguments (state, spp, next_cost: this
+        pass's seconds per sample times the samples the next pass will trace)."""
+        state = None
+        if tile.pass_no > 1:
+            raw, pixels, spp = self.q.tile_state(tile.job, tile.tile)
+            if raw is None or pixels is None or spp is None:
+                raise ValueError(f"pass {tile.pass_no} finds no state of the pass before")
+            state = decode_state(raw, pixels, spp, tile.rect)
+        out = render_pass(world, tile.rect, tile.pass_no, state, stats, self._should_stop(tile))
+        seconds = time.perf_counter() - start
+        per_sample = seconds / stats["eye"] if stats["eye"] else 0.0
+        extra = {"state": encode_state(out), "spp": encode_spp(out.spp, tile.rect),
+                 "next_cost": per_sample * next_samples(world, out)}  # fmt: skip
+        return out.pixels, extra
 
     def _should_stop(self, tile: Tile):
         """The render's should_stop: True once the tile's job is not live at its revision (asked

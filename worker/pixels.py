@@ -2,12 +2,19 @@
 
 A tile's (h, w, 3) linear RGB is little-endian float32, row-major: 12 bytes a pixel. The worker
 encodes, the assembler and the previews decode; both check the size against the tile's rectangle.
+
+A progressive job's tile between passes (tracer.progressive.Samples) is its pixels as above, its
+samples per pixel (rf:job:{id}:spp: little-endian uint32, row-major; the convergence map) and
+its state (rf:job:{id}:state: msgpack of `done` and the live pixels' indices and float64 sums, the
+sums' bytes exact, so the next pass continues bit for bit).
 """
 
 from __future__ import annotations
 
+import msgpack
 import numpy as np
 
+from tracer.passes import Samples
 from tracer.tiles import Rect, as_rect
 
 
@@ -28,6 +35,55 @@ def decode_pixels(data: bytes, rect: Rect | tuple[int, int, int, int]) -> np.nda
         raise ValueError(f"{len(data)} bytes of tile pixels for the {_where(r)}, expected "
                          f"{12 * r.size} (RGB float32)")  # fmt: skip
     return np.frombuffer(data, dtype="<f4").reshape(r.height, r.width, 3)
+
+
+def encode_spp(spp: np.ndarray, rect: Rect | tuple[int, int, int, int]) -> bytes:
+    r = as_rect(rect)
+    if np.shape(spp) != (r.height, r.width):
+        raise ValueError(f"samples per pixel of shape {np.shape(spp)} for the {_where(r)}")
+    return np.ascontiguousarray(spp, dtype="<u4").tobytes()
+
+
+def decode_spp(data: bytes, rect: Rect | tuple[int, int, int, int]) -> np.ndarray:
+    """The (h, w) uint32 samples per pixel of a stored tile."""
+    r = as_rect(rect)
+    if len(data) != 4 * r.size:
+        raise ValueError(f"{len(data)} bytes of samples per pixel for the {_where(r)}, expected "
+                         f"{4 * r.size}")  # fmt: skip
+    return np.frombuffer(data, dtype="<u4").reshape(r.height, r.width)
+
+
+def encode_state(state: Samples) -> bytes:
+    """What a progressive tile's next pass needs besides its pixels and spp (b"": nothing, the
+    tile is finished)."""
+    if not state.live.size:
+        return b""
+    t2 = None if state.total2 is None else np.ascontiguousarray(state.total2, "<f8").tobytes()
+    return msgpack.packb({
+        "done": int(state.done),
+        "live": np.ascontiguousarray(state.live, "<i4").tobytes(),
+        "total": np.ascontiguousarray(state.total, "<f8").tobytes(),
+        "total2": t2,
+    }, use_bin_type=True)  # fmt: skip
+
+
+def decode_state(state: bytes, pixels: bytes, spp: bytes,
+                 rect: Rect | tuple[int, int, int, int]) -> Samples:  # fmt: skip
+    """A progressive tile as the pass before left it. Raises ValueError for bytes that do not
+    make one of this rectangle."""
+    r = as_rect(rect)
+    try:
+        f = msgpack.unpackb(state, raw=False)
+        done, live = int(f["done"]), np.frombuffer(f["live"], "<i4").astype(np.int64)
+        total = np.frombuffer(f["total"], "<f8").reshape(-1, 3)
+        total2 = None if f["total2"] is None else np.frombuffer(f["total2"], "<f8").reshape(-1, 3)
+    except (ValueError, KeyError, TypeError, msgpack.UnpackException) as exc:
+        raise ValueError(f"a progressive tile's state that does not decode ({exc})") from None
+    if (len(total) != live.size or (total2 is not None and len(total2) != live.size)
+            or (live.size and not (0 <= live.min() and live.max() < r.size)) or done < 1):
+        raise ValueError(f"a progressive tile's state that does not fit the {_where(r)}")
+    return Samples(done, live, total.copy(), None if total2 is None else total2.copy(),
+                   decode_pixels(pixels, r).copy(), decode_spp(spp, r).astype(np.int64))
 
 
 def _where(r: Rect) -> str:

@@ -41,6 +41,7 @@ from .keys import (
     K_WORKERS,
     k_alive,
     k_blocked,
+    k_cost,
     k_done,
     k_errors,
     k_events,
@@ -53,11 +54,15 @@ from .keys import (
     k_scene,
     k_scene_jobs,
     k_seen,
+    k_settled,
+    k_spp,
+    k_state,
     k_tile_log,
     k_tiles,
     k_worker,
     new_job_id,
 )
+from .schedule import Schedule
 
 EVENTS_MAXLEN = 10_000  # the events streams' approximate cap (XADD MAXLEN ~), per job and farm
 WAKE_MAXLEN = 100  # rf:assemble:wake's cap (LTRIM)
@@ -90,9 +95,13 @@ FINISHED = (Status.DONE, Status.FAILED, Status.CANCELLED)
 
 JOB_FIELDS = (
     "id name status tiles_total tiles_done created_at started_at finished_at error scene "
-    "width height tile_size priority revision rays worker_seconds spp max_depth owner"
+    "width height tile_size priority revision rays worker_seconds spp max_depth owner "
+    "progressive pass passes finishing probe adaptive max_spp"
 ).split()
-TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene")
+# the cost model's fields (worker/schedule.py, service/views.py's ETA), floats
+COST_FIELDS = ("cost_total", "cost_done", "pass_seconds", "pass_next", "pass_started_at")
+TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene", "pass", "prog")
+PROBE = -1  # the tile index of a job's cost probe (worker/schedule.py)
 
 
 # -- scripts (atomic state changes) --------------------------------------------------------------
@@ -102,7 +111,7 @@ _LUA = resources.files(__package__) / "lua"
 _LIB = (_LUA / "lib.lua").read_text(encoding="utf-8")
 _NAMES = (
     "commit renew start finish reconcile deadletter repair delete queue_tiles "
-    "pause resume patch retry tilefail"
+    "pause resume patch retry tilefail next_pass probe"
 ).split()
 _SCRIPTS = {name: _LIB + (_LUA / f"{name}.lua").read_text(encoding="utf-8") for name in _NAMES}
 
@@ -121,6 +130,8 @@ class Tile:
     scene: str
     entry: str  # stream entry id
     deliveries: int = 1
+    pass_no: int = 1  # the pass it renders (a progressive job's; 0: the cost probe)
+    progressive: bool = False  # a progressive job's: it carries its state from pass to pass
 
     @property
     def rect(self) -> tuple[int, int, int, int]:
@@ -131,7 +142,8 @@ class Tile:
         f = {_s(k): _s(v) for k, v in fields.items()}
         return cls(
             f["job"], int(f["rev"]), int(f["tile"]), int(f["x0"]), int(f["y0"]), int(f["x1"]),
-            int(f["y1"]), f["scene"], _s(entry), deliveries,
+            int(f["y1"]), f["scene"], _s(entry), deliveries, int(f.get("pass") or 1),
+            f.get("prog") == "1",
         )  # fmt: skip
 
 
@@ -153,7 +165,7 @@ class Script:
         return self._script(keys=keys, args=[*CONSTANTS, *args])
 
 
-class Queue(FarmReads):
+class Queue(FarmReads, Schedule):
     """All of the farm's Redis operations. One instance per process (thread-safe: redis-py's
     client is a connection pool)."""
 
@@ -170,6 +182,8 @@ class Queue(FarmReads):
         self._reconcile = Script(client, "reconcile")
         self._deadletter = Script(client, "deadletter")
         self._tilefail = Script(client, "tilefail")
+        self._next_pass = Script(client, "next_pass")
+        self._probe = Script(client, "probe")
 
     @classmethod
     def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
@@ -205,25 +219,39 @@ class Queue(FarmReads):
         max_depth: int = 0,
         owner: str = "",
         job_id: str | None = None,
+        passes: int = 0,
+        probe: bool = False,
+        adaptive: bool = False,
+        max_spp: int = 0,
     ) -> str:
         """Queue every tile of a new job; the scene must be stored. The tiles go in batches of
         CREATE_BATCH (no one transaction holds Redis for a huge job), then the record and the
-        listings at once (MULTI/EXEC): no worker or listing sees the job before it is whole."""
+        listings at once (MULTI/EXEC): no worker or listing sees the job before it is whole.
+        `passes` > 0 makes it progressive (tracer/progressive.py: its first pass now, each later
+        one queued by the assembler). `probe`: one task measures the tiles' costs first, and
+        queues them most expensive first (worker/schedule.py); else they go in row order."""
         job = job_id or new_job_id()
         rects = tile_grid(width, height, tile_size)
         created = now_s()
+        probe = probe and not passes and len(rects) > 1
         record = {
             "id": job, "name": name, "status": Status.QUEUED.value, "tiles_total": len(rects),
             "tiles_done": 0, "created_at": repr(created), "started_at": "", "finished_at": "",
             "error": "", "scene": scene_hash, "width": width, "height": height,
             "tile_size": tile_size, "priority": priority, "revision": 1, "rays": 0,
             "worker_seconds": 0, "spp": spp, "max_depth": max_depth, "owner": owner,
+            "progressive": int(passes > 0), "pass": 0 if passes else 1, "passes": passes or 1,
+            "finishing": 0, "probe": "pending" if probe else "", "adaptive": int(adaptive),
+            "pass_started_at": "", "max_spp": max_spp or spp,
         }  # fmt: skip
         self.r.xgroup_create(k_tiles(job), GROUP, id="0", mkstream=True)
-        for a in range(0, len(rects), CREATE_BATCH):
-            b = min(a + CREATE_BATCH, len(rects))
-            args = [job, 1, scene_hash, width, height, tile_size, a, b]
-            self._queue_tiles(keys=[k_tiles(job)], args=args)
+        if probe:
+            self._queue_tiles(keys=[k_tiles(job), k_job(job)], args=[
+                job, 1, scene_hash, width, height, tile_size, 0, 0, 0, str(PROBE)])  # fmt: skip
+        for a in range(0, 0 if probe else len(rects), CREATE_BATCH):
+            tiles = ",".join(map(str, range(a, min(a + CREATE_BATCH, len(rects)))))
+            args = [job, 1, scene_hash, width, height, tile_size, 1, int(passes > 0), 0, tiles]
+            self._queue_tiles(keys=[k_tiles(job), k_job(job)], args=args)
         p = self.r.pipeline(transaction=True)
         p.hset(k_job(job), mapping=record)
         p.zadd(K_JOBS, {job: int(created * 1000)})
@@ -248,10 +276,15 @@ class Queue(FarmReads):
             return None
         f = {_s(k): _s(v) for k, v in raw.items()}
         ints = ("tiles_total", "tiles_done", "width", "height", "tile_size", "priority",
-                "revision", "rays", "spp", "max_depth")  # fmt: skip
+                "revision", "rays", "spp", "max_depth", "progressive", "finishing", "adaptive",
+                "max_spp")
         out: dict = {k: f.get(k, "") for k in JOB_FIELDS}
         for k in ints:
             out[k] = int(f.get(k) or 0)
+        out["pass"] = int(f.get("pass") or 1)  # a job from before passes: one, done or not
+        out["passes"] = int(f.get("passes") or 1)
+        for k in COST_FIELDS:
+            out[k] = float(f.get(k) or 0.0)
         out["worker_seconds"] = float(f.get("worker_seconds") or 0.0)
         for k in ("created_at", "started_at", "finished_at"):
             out[k] = float(f[k]) if f.get(k) else None
@@ -316,7 +349,8 @@ class Queue(FarmReads):
         keys = [k_job(job), k_tiles(job), k_done(job), k_pixels(job), k_events(job), k_scan(job),
                 k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene),
                 k_owner_jobs(owner), k_owner_live(owner), k_tile_log(job),
-                k_errors(job), k_fails(job), k_blocked(job)]  # fmt: skip
+                k_errors(job), k_fails(job), k_blocked(job), k_state(job), k_spp(job),
+                k_settled(job), k_cost(job)]  # fmt: skip
         return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
 
     def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
@@ -380,9 +414,12 @@ class Queue(FarmReads):
         """Reset our lease on the tile; False when it is no longer ours."""
         return bool(self._renew(keys=[k_tiles(tile.job)], args=[tile.entry, consumer]))
 
-    def commit(self, tile: Tile, consumer: str, pixels: bytes, rays: int, seconds: float) -> str:
+    def commit(self, tile: Tile, consumer: str, pixels: bytes, rays: int, seconds: float,
+               state: bytes = b"", spp: bytes = b"", next_cost: float = 0.0) -> str:  # fmt: skip
         """Store a rendered tile exactly once. Returns committed, duplicate, lost, stale or gone:
-        only `committed` counted anything."""
+        only `committed` counted anything. A progressive job's tile also gives its state for
+        the next pass (b"": settled), samples per pixel and the next pass's predicted seconds
+        (worker/pixels.py's codecs)."""
         bucket = next((str(b) for b in TILE_SECONDS_BUCKETS if seconds <= b), "+Inf")
         return _s(
             self._commit(
@@ -398,6 +435,10 @@ class Queue(FarmReads):
                     K_ACTIVE,
                     K_WAKE,
                     k_tile_log(tile.job),
+                    k_state(tile.job),
+                    k_spp(tile.job),
+                    k_settled(tile.job),
+                    k_cost(tile.job),
                 ],
                 args=[
                     tile.job,
@@ -411,6 +452,10 @@ class Queue(FarmReads):
                     json.dumps(tile.rect),
                     repr(now_s()),
                     bucket,
+                    tile.pass_no,
+                    state,
+                    spp,
+                    repr(float(next_cost)),
                 ],
             )  # fmt: skip
         )
@@ -550,28 +595,6 @@ class Queue(FarmReads):
         self.r.delete(k_alive(worker))
         self.r.hset(k_worker(worker), mapping={**(info or {}), "current": "",
                                                "exited_at": repr(now_s())})  # fmt: skip
-
-    # -- events ---------------------------------------------------------------------------------
-    def last_event_id(self, job: str | None = None) -> str:
-        """The newest event's id ("0-0" for none): where a new listener starts."""
-        last = self.r.xrevrange(k_events(job) if job else K_EVENTS, count=1)
-        return _s(last[0][0]) if last else "0-0"
-
-    def events(self, job: str | None, last_id: str = "0-0", block_ms: int = 15_000):
-        """[(event id, {field: value})] after last_id, waiting up to block_ms."""
-        key = k_events(job) if job else K_EVENTS
-        res = self.r.xread({key: last_id}, count=500, block=block_ms)
-        return [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for _, es in res or [] for i, f in es]
-
-    def events_of(self, cursors: dict[str | None, str], block_ms: int | None = None) -> dict:
-        """Several events streams in one XREAD: {job (None: the farm's): last id} → {job:
-        [(event id, {field: value})]} for those with events after their id, waiting up to
-        block_ms for any. The API's one stream reader (service/streams.py) waits here."""
-        keys = {(k_events(j) if j else K_EVENTS): j for j in cursors}
-        res = self.r.xread({k_events(j) if j else K_EVENTS: c for j, c in cursors.items()},
-                           count=500, block=block_ms)  # fmt: skip
-        return {keys[_s(key)]: [(_s(i), {_s(k): _s(v) for k, v in f.items()}) for i, f in es]
-                for key, es in res or [] if es}  # fmt: skip
 
     def ping(self) -> bool:
         return bool(self.r.ping())

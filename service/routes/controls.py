@@ -96,6 +96,24 @@ def retry_job(job_id: str, queue: QueueDep, controls: ControlsDep, principal: Pr
 
 
 @router.post(
+    "/jobs/{job_id}/finish",
+    response_model=Job,
+    responses=ERRORS,
+    summary="A progressive job ends after its current pass, done, with the image of the passes "
+    "finished",
+)
+def finish_job(job_id: str, queue: QueueDep, principal: PrincipalDep) -> dict:
+    rec = owned_job(queue, job_id, principal)
+    if not rec["progressive"]:
+        raise _conflict(job_id, rec["status"], "only a progressive job can be finished early "
+                        "(submit it with progressive=true)")  # fmt: skip
+    if rec["status"] not in ("queued", "rendering", "paused"):
+        raise _conflict(job_id, rec["status"], "only a live job can be finished")
+    queue.request_finish(job_id)
+    return job_view(owned_job(queue, job_id, principal))
+
+
+@router.post(
     "/workers/{worker_id}/drain",
     response_model=Worker,
     responses={

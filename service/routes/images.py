@@ -13,6 +13,7 @@ from ..auth import PrincipalDep, owned_job
 from ..deps import PreviewsDep, QueueDep, SettingsDep
 from ..errors import ApiError
 from ..imaging import FORMATS, image_path, preview_scale
+from ..previews import build_samples_map
 from ..views import ErrorBody
 
 router = APIRouter(tags=["images"])
@@ -80,3 +81,23 @@ def get_preview(
         return FileResponse(final, media_type="image/png", headers=headers)
     png = previews.get_or_build(queue, rec)
     return Response(png, media_type="image/png", headers=headers)
+
+
+@router.get(
+    "/jobs/{job_id}/samples.png",
+    response_class=Response,
+    responses={
+        200: {"content": {"image/png": {}}, "description": "where the samples went"},
+        404: {"model": ErrorBody, "description": "no such job"},
+        409: {"model": ErrorBody, "description": "the job is not progressive"},
+    },
+    summary="A progressive job's convergence map: each pixel's samples so far (white: the most "
+    "a pixel may take), at the preview's size",
+)
+def get_samples_map(job_id: str, queue: QueueDep, principal: PrincipalDep) -> Response:
+    rec = owned_job(queue, job_id, principal)
+    if not rec["progressive"]:
+        msg = f"job {job_id} is not progressive: only progressive jobs keep samples per pixel"
+        raise ApiError(409, msg, [{"loc": "path.job_id", "msg": msg}])
+    png = build_samples_map(queue, rec)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})

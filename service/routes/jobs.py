@@ -151,6 +151,10 @@ async def create_job(
         int | None, Query(ge=PRIORITY[0], le=PRIORITY[1], description="higher first")
     ] = None,
     name: Annotated[str | None, Query(max_length=200)] = None,
+    progressive: Annotated[
+        bool | None,
+        Query(description="the whole image early, then sharper pass by pass (farm-api.md)"),
+    ] = None,
 ) -> dict:
     """The body is a scene document (JSON/YAML), a zip, or multipart/form-data (part `scene`,
     parts `assets`). 201 with the job and a Location header; on any error nothing is queued."""
@@ -174,7 +178,8 @@ async def create_job(
     except ApiError:
         await _drain(stream)
         raise
-    query = {"tile_size": tile_size, "priority": priority, "name": name}
+    query = {"tile_size": tile_size, "priority": priority, "name": name,
+             "progressive": progressive}  # fmt: skip
     options = parse_options(query | {k: v for k, v in fields.items() if v.strip()},
                             settings.default_tile)  # fmt: skip
     job = await run_in_threadpool(submit_job, queue, upload, options, settings, principal.name)

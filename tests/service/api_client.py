@@ -21,6 +21,9 @@ from tracer.render import render_image
 from tracer.world import World
 
 TILE = 16
+# the API tests read a job's queue as created, tile 0 first: their servers queue in row order,
+# with no cost probe (Settings.probe_tiles; tests/service/test_schedule.py tests the probe)
+NO_PROBE = 1 << 30
 UPLOAD_LIMIT = 2 << 20  # lowered so that the 413 test stays small
 UNPACKED_LIMIT = 8 << 20
 DEADLINE_S = 30.0

@@ -8,6 +8,7 @@ import threading
 
 import pytest
 from api_client import (
+    NO_PROBE,
     TILE,
     UNPACKED_LIMIT,
     UPLOAD_LIMIT,
@@ -29,6 +30,7 @@ def farm(redis_server, tmp_path_factory):
         max_unpacked_bytes=UNPACKED_LIMIT,
         max_zip_entries=50,
         default_tile=TILE,
+        probe_tiles=NO_PROBE,
         assemble_interval_s=0.05,
         keepalive_s=2.0,
     )

@@ -10,6 +10,7 @@ local status = redis.call('HGET', job_key, 'status')
 if not status or is_live(status) then return 0 end
 redis.call('UNLINK', job_key, tiles, done, pixels, events, scan, seen, tile_log, errors, fails,
            blocked)
+for i = 18, #KEYS do redis.call('UNLINK', KEYS[i]) end  -- a progressive job's states, the costs
 redis.call('ZREM', jobs, job)
 redis.call('ZREM', finished, job)
 redis.call('ZREM', owner_jobs, job)

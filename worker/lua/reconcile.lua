@@ -18,6 +18,23 @@ if not is_live(status) then
 end
 local total = tonumber(redis.call('HGET', job_key, 'tiles_total'))
 local rev = redis.call('HGET', job_key, 'revision')
+local width = tonumber(redis.call('HGET', job_key, 'width'))
+local height = tonumber(redis.call('HGET', job_key, 'height'))
+local size = tonumber(redis.call('HGET', job_key, 'tile_size'))
+local scene = redis.call('HGET', job_key, 'scene')
+if redis.call('HGET', job_key, 'probe') == 'pending' then
+  -- the tiles are queued by the probe's worker, by cost; only the probe itself can be lost
+  pcall(redis.call, 'XGROUP', 'CREATE', tiles, GROUP, '0', 'MKSTREAM')
+  if redis.call('XLEN', tiles) > 0 then return {0, 0} end
+  redis.call('XADD', tiles, '*', 'job', job, 'rev', rev, 'tile', -1, 'x0', 0, 'y0', 0,
+             'x1', width, 'y1', height, 'scene', scene, 'pass', 0, 'prog', 0)
+  return {1, 1}
+end
+local pass = 1  -- the pass its tiles render now
+local prog = redis.call('HGET', job_key, 'progressive') or '0'
+if prog == '1' then
+  pass = tonumber(redis.call('HGET', job_key, 'pass')) + 1
+end
 local done = redis.call('SCARD', done_key)
 if done >= total then
   redis.call('UNLINK', scan, seen)
@@ -49,10 +66,6 @@ if phase == 'stream' then
   redis.call('HSET', scan, 'phase', phase, 'cursor', cursor)
 end
 if phase == 'tiles' and examined < budget then
-  local width = tonumber(redis.call('HGET', job_key, 'width'))
-  local height = tonumber(redis.call('HGET', job_key, 'height'))
-  local size = tonumber(redis.call('HGET', job_key, 'tile_size'))
-  local scene = redis.call('HGET', job_key, 'scene')
   local cols = math.ceil(width / size)
   local t0 = tonumber(cursor)
   local t1 = math.min(total, t0 + budget - examined)
@@ -62,7 +75,7 @@ if phase == 'tiles' and examined < budget then
       local y0 = math.floor(t / cols) * size
       redis.call('XADD', tiles, '*', 'job', job, 'rev', rev, 'tile', t, 'x0', x0, 'y0', y0,
                  'x1', math.min(x0 + size, width), 'y1', math.min(y0 + size, height),
-                 'scene', scene)
+                 'scene', scene, 'pass', pass, 'prog', prog)
       added = added + 1
     end
   end

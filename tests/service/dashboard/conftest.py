@@ -6,6 +6,7 @@ fails the test) and real worker processes."""
 from __future__ import annotations
 
 import pytest
+from api_client import NO_PROBE
 from browser import TILE, TIMEOUT_MS, VIEWPORT, browser_missing, launch
 from farm_harness import HEARTBEAT_S, ApiServer, Workers
 
@@ -21,6 +22,7 @@ def api_server(redis_server, tmp_path_factory):
         redis_url=redis_server.url,
         data_dir=tmp_path_factory.mktemp("dashboard-data"),
         default_tile=TILE,
+        probe_tiles=NO_PROBE,
         assemble_interval_s=0.05,
         keepalive_s=1.0,
     )
