@@ -22,6 +22,7 @@ JOB_LIMITS = (
     "max_samples",
     "max_live_jobs",
     "max_farm_jobs",
+    "max_progressive_pixels",
 )
 UPLOAD_LIMITS = ("max_upload_bytes", "max_unpacked_bytes", "max_zip_entries")
 TIMEOUTS = ("header_timeout_s", "body_timeout_s")
@@ -37,7 +38,7 @@ def tile_count(width: int, height: int, tile_size: int) -> int:
     return -(-width // tile_size) * -(-height // tile_size)
 
 
-def check_cost(scene: Scene, tile_size: int, settings: Settings) -> None:
+def check_cost(scene: Scene, tile_size: int, settings: Settings, progressive: bool = False) -> None:
     """Raise the 422 of the first limit the job passes (settings' max_*), else return."""
     image = scene.image
     if image.max_depth > settings.max_depth:
@@ -57,6 +58,9 @@ def check_cost(scene: Scene, tile_size: int, settings: Settings) -> None:
     if tiles > settings.max_tiles:
         raise _over("tile_size", "max_tiles", settings.max_tiles,
                     f"{tiles} tiles of {tile_size} pixels ({size})")  # fmt: skip
+    if progressive and pixels > settings.max_progressive_pixels:
+        raise _over("progressive", "max_progressive_pixels", settings.max_progressive_pixels,
+                    f"a progressive job of {size}")  # fmt: skip
     if pixels * spp > settings.max_samples:
         raise _over(spp_loc, "max_samples", settings.max_samples,
                     f"pixels x samples = {pixels} x {spp} = {pixels * spp}")  # fmt: skip

@@ -208,7 +208,7 @@ def _wait(farm: Remote, job: dict) -> dict | None:
     from tqdm import tqdm
 
     said_queued = False
-    fmt = "{desc}: {percentage:3.0f}%|{bar}| {postfix}"
+    fmt = "{desc}: {percentage:3.0f}%|{bar}|"
     with tqdm(total=1000, desc=job["id"], mininterval=0.5, bar_format=fmt) as bar:
         while True:
             r = farm.http.get(f"/jobs/{job['id']}", timeout=30)
@@ -221,7 +221,7 @@ def _wait(farm: Remote, job: dict) -> dict | None:
                           "yet)", file=sys.stderr)  # fmt: skip
                 said_queued = True
             bar.update(int(job["progress"] * 1000) - bar.n)
-            bar.set_postfix_str(progress_note(job), refresh=False)
+            bar.set_description_str(f"{job['id']} ({progress_note(job)})", refresh=False)
             if job["status"] in FINISHED:
                 return job
             time.sleep(0.3)

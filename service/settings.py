@@ -33,6 +33,7 @@ ENV = {
     "RAYFARM_MAX_SAMPLES": "max_samples",
     "RAYFARM_MAX_LIVE_JOBS": "max_live_jobs",
     "RAYFARM_MAX_FARM_JOBS": "max_farm_jobs",
+    "RAYFARM_MAX_PROGRESSIVE_PIXELS": "max_progressive_pixels",
     "RAYFARM_HEADER_TIMEOUT_S": "header_timeout_s",
     "RAYFARM_BODY_TIMEOUT_S": "body_timeout_s",
     # authentication (service/auth.py, service/tokens.py)
@@ -74,6 +75,10 @@ class Settings(BaseModel):
     max_samples: int = Field(1 << 34, ge=1)  # pixels x samples per pixel (max_spp if adaptive)
     max_live_jobs: int = Field(1000, ge=1)  # live (queued or rendering) jobs of one token name
     max_farm_jobs: int = Field(10_000, ge=1)  # live jobs of all users (the reconciler's reach)
+    # a progressive job keeps every tile's sums in Redis between passes: up to 52 bytes a pixel
+    # (after pass 1 every pixel's float64 sum and sum of squares, and its sample count), so 4K
+    # UHD is ~460 MB at worst
+    max_progressive_pixels: int = Field(3840 * 2160, ge=1)
     header_timeout_s: float = Field(10.0, gt=0)  # a request's head must arrive within this
     body_timeout_s: float = Field(30.0, gt=0)  # longest wait for the next chunk of a body
     # -- authentication: a token named "admin" with this value is made sure of at start (a

@@ -25,7 +25,8 @@ class Job(BaseModel):
     tiles_done: int
     progress: float = Field(
         description="the share of the job's estimated work done, 0..1: by the tiles' measured "
-        "or probed costs (tiles_done / tiles_total until there are any)")
+        "or probed costs (tiles_done / tiles_total until there are any)"
+    )
     eta_s: float | None = Field(
         description="seconds left: the pass's remaining predicted cost at its rate so far, and "
         "a progressive job's later passes as its tiles predict them")  # fmt: skip
@@ -120,7 +121,8 @@ class Limits(BaseModel):
     jobs: dict[str, int] = Field(
         description="what one job may cost: max_pixels (width x height), max_tiles, max_spp "
         "(image.spp or image.adaptive.max_spp), max_depth, max_samples (pixels x samples), "
-        "max_live_jobs (queued or rendering, per token name), max_farm_jobs (live, all users)"
+        "max_live_jobs (queued or rendering, per token name), max_farm_jobs (live, all users), "
+        "max_progressive_pixels (width x height of a progressive job)"
     )
     uploads: dict[str, int] = Field(
         description="max_upload_bytes (the body), max_unpacked_bytes (a zip), max_zip_entries"
@@ -152,9 +154,12 @@ def pass_fraction(rec: dict[str, Any]) -> float:
 
 def later_passes(rec: dict[str, Any]) -> float:
     """A progressive job's passes after the current one, as a multiple of the current one's
-    cost: a fixed spp's passes trace 1, 1, 2, 4, ... samples per pixel (exact); an adaptive
-    job's each cost r times the one before, r what the pass's committed tiles predict for their
-    next pass per second they took (pass_next / pass_seconds)."""
+    cost. A fixed spp's passes trace 1, 1, 2, 4, ... samples per pixel: exact. An adaptive
+    job's next pass costs r times this one, r what the pass's committed tiles predict for their
+    next pass per second they took (pass_next / pass_seconds); in pass 1 (one sample a pixel)
+    that is the rest of the first pass, and each round after it is taken to cost the same (half
+    the pixels settle, the others' samples double: unknown until a round is measured); from pass
+    2 on, each round costs r times the one before."""
     current = rec["pass"] + 1 if rec.get("progressive") else rec["passes"]
     if not rec.get("progressive") or rec.get("finishing") or current >= rec["passes"]:
         return 0.0
@@ -165,6 +170,8 @@ def later_passes(rec: dict[str, Any]) -> float:
     if rec.get("pass_seconds", 0.0) <= 0.0:
         return 0.0
     r = rec["pass_next"] / rec["pass_seconds"]
+    if current == 1:
+        return r * (rec["passes"] - 1)
     return sum(r**k for k in range(1, rec["passes"] - current + 1))
 
 

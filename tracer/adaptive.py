@@ -58,9 +58,12 @@ def sample_sums(
     count: int,
     stats: dict,
     should_stop: Callable[[], bool] | None = None,
+    init: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(Σ rgb, Σ rgb²), float64 (k, 3) each, of samples first .. first+count−1 of the k pixels
-    (rows, cols) (k,), summed in sample order. `should_stop` is asked before each batch."""
+    (rows, cols) (k,), summed in sample order. `init`, the sums of samples 0 .. first−1, makes
+    the sums carry on from them (the additions render_tile's one go makes, in its order).
+    `should_stop` is asked before each batch."""
     k = rows.size
     total = np.zeros((k, 3))
     total2 = np.zeros((k, 3))
@@ -73,9 +76,14 @@ def sample_sums(
                                        sy.ravel())  # fmt: skip
         orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
         rgb = trace(world, orig, dirs, stats).reshape(len(r), count, 3)
-        acc = rgb[:, 0].copy()
-        acc2 = rgb[:, 0] * rgb[:, 0]
-        for j in range(1, count):  # a fixed order of additions per pixel
+        if init is None:
+            acc = rgb[:, 0].copy()
+            acc2 = rgb[:, 0] * rgb[:, 0]
+            js = range(1, count)
+        else:
+            acc, acc2 = init[0][a : a + step].copy(), init[1][a : a + step].copy()
+            js = range(count)
+        for j in js:  # a fixed order of additions per pixel
             acc += rgb[:, j]
             acc2 += rgb[:, j] * rgb[:, j]
         total[a : a + step] = acc
@@ -114,19 +122,30 @@ def adaptive_first(
     max_spp: int,
     threshold: float,
     should_stop: Callable[[], bool] | None = None,
+    start: Samples | None = None,
 ) -> Samples:
-    """The first pass (module docstring, 1 and 2): min_spp samples in every pixel of rect."""
+    """The first pass (module docstring, 1 and 2): min_spp samples in every pixel of rect.
+    `start`, the tile after its sample 0 (adaptive_zero), makes it trace the others only."""
     if not 2 <= min_spp <= max_spp:
         raise ValueError(f"need 2 <= min_spp <= max_spp, got {min_spp}, {max_spp}")
-    # the first pass over the tile and its one-pixel border (the border only where the image is,
-    # and only if a pixel can be refined: with min_spp = max_spp or threshold 0 the contrast
-    # decides nothing)
-    b = 1 if min_spp < max_spp and threshold > 0.0 else 0
-    gx0, gy0 = max(rect.x0 - b, 0), max(rect.y0 - b, 0)
-    gx1, gy1 = min(rect.x1 + b, world.width), min(rect.y1 + b, world.height)
+    gx0, gy0, gx1, gy1 = first_pass_rect(world, rect, min_spp, max_spp, threshold)
+    b = 1 if min_spp < max_spp and threshold > 0.0 else 0  # first_pass_rect's border
     gw, gh = gx1 - gx0, gy1 - gy0
     grows, gcols = np.divmod(np.arange(gw * gh), gw)
-    s1, s2 = sample_sums(world, grows + gy0, gcols + gx0, 0, min_spp, stats, should_stop)
+    inner = ((np.arange(rect.height)[:, None] + rect.y0 - gy0) * gw
+             + (np.arange(rect.width)[None, :] + rect.x0 - gx0)).ravel()  # fmt: skip
+    if start is None:
+        s1, s2 = sample_sums(world, grows + gy0, gcols + gx0, 0, min_spp, stats, should_stop)
+    else:  # the tile's own pixels carry on from sample 1, the border is traced whole
+        s1, s2 = np.empty((gw * gh, 3)), np.empty((gw * gh, 3))
+        s1[inner], s2[inner] = sample_sums(world, grows[inner] + gy0, gcols[inner] + gx0, 1,
+                                           min_spp - 1, stats, should_stop,
+                                           (start.total, start.total2))  # fmt: skip
+        border = np.setdiff1d(np.arange(gw * gh), inner)
+        if border.size:
+            s1[border], s2[border] = sample_sums(world, grows[border] + gy0,
+                                                 gcols[border] + gx0, 0, min_spp, stats,
+                                                 should_stop)  # fmt: skip
     means = (s1 / min_spp).reshape(gh, gw, 3)
     if b:
         # pad by replication where the grown rectangle stops at the image's edge (no neighbour)
@@ -136,8 +155,6 @@ def adaptive_first(
         contrast = neighbour_contrast(means).ravel()  # (h·w,) for the tile's own pixels
     else:
         contrast = np.zeros(rect.size)
-    inner = ((np.arange(rect.height)[:, None] + rect.y0 - gy0) * gw
-             + (np.arange(rect.width)[None, :] + rect.x0 - gx0)).ravel()  # fmt: skip
     total, total2 = s1[inner], s2[inner]
     n = np.full(rect.size, min_spp, np.int64)
     err = np.maximum(spread(total, total2, n), contrast) / min_spp
@@ -147,6 +164,29 @@ def adaptive_first(
     pixels = (total / n[:, None]).astype(np.float32).reshape(rect.height, rect.width, 3)
     spp = n.reshape(rect.height, rect.width)
     return Samples(min_spp, live, total[live], total2[live], pixels, spp)
+
+
+def first_pass_rect(world: World, rect: Rect, min_spp: int, max_spp: int,
+                    threshold: float) -> tuple[int, int, int, int]:  # fmt: skip
+    """(x0, y0, x1, y1) the first pass traces: the tile and its one-pixel border (the border only
+    where the image is, and only if a pixel can be refined: with min_spp = max_spp or threshold
+    0 the contrast decides nothing)."""
+    b = 1 if min_spp < max_spp and threshold > 0.0 else 0
+    return (max(rect.x0 - b, 0), max(rect.y0 - b, 0), min(rect.x1 + b, world.width),
+            min(rect.y1 + b, world.height))  # fmt: skip
+
+
+def adaptive_zero(
+    world: World, rect: Rect, stats: dict, should_stop: Callable[[], bool] | None = None
+) -> Samples:
+    """Sample 0 of every pixel of rect and nothing else (a progressive job's first pass: the
+    whole frame at one sample a pixel); adaptive_first(start=...) goes on from it."""
+    rows = np.repeat(np.arange(rect.y0, rect.y1), rect.width)
+    cols = np.tile(np.arange(rect.x0, rect.x1), rect.height)
+    s1, s2 = sample_sums(world, rows, cols, 0, 1, stats, should_stop)
+    pixels = s1.astype(np.float32).reshape(rect.height, rect.width, 3)
+    spp = np.ones((rect.height, rect.width), np.int64)
+    return Samples(1, np.arange(rect.size), s1, s2, pixels, spp)
 
 
 def adaptive_round(

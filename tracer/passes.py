@@ -46,6 +46,6 @@ def pass_count(image) -> int:
     """The passes a progressive job of this scene's ``image`` block plans (at most: adaptive
     tiles whose pixels all settle stop early)."""
     a = image.adaptive
-    if a is not None:
-        return 1 + _doublings(a.min_spp, a.max_spp)
+    if a is not None:  # sample 0, the rest of the first pass, then its rounds
+        return 2 + _doublings(a.min_spp, a.max_spp)
     return len(fixed_bounds(image.spp))

@@ -22,7 +22,13 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .adaptive import adaptive_first, adaptive_round, check_stop
+from .adaptive import (
+    adaptive_first,
+    adaptive_round,
+    adaptive_zero,
+    check_stop,
+    first_pass_rect,
+)
 from .passes import Samples, fixed_bounds, pass_count
 from .sampling import BATCH_SAMPLES, pixel_offsets
 from .tiles import Rect, as_rect
@@ -48,8 +54,10 @@ def render_pass(
     a = world.scene.image.adaptive
     if a is not None:
         if state is None:
+            return adaptive_zero(world, rect, stats, should_stop)
+        if state.done == 1:  # the rest of the first pass (min_spp >= 2: only it has done 1)
             return adaptive_first(world, rect, stats, a.min_spp, a.max_spp, a.threshold,
-                                  should_stop)  # fmt: skip
+                                  should_stop, state)  # fmt: skip
         if not state.live.size:
             return state
         return adaptive_round(world, rect, state, stats, a.max_spp, a.threshold, should_stop)
@@ -62,10 +70,15 @@ def render_pass(
     return _fixed_pass(world, rect, state, first, bounds[pass_no - 1], stats, should_stop)
 
 
-def next_samples(world: World, state: Samples) -> int:
-    """The samples the tile's next pass will trace (0: none, the tile is finished)."""
+def next_samples(world: World, rect: Rect | tuple[int, int, int, int], state: Samples) -> int:
+    """The samples the tile at rect will trace in its next pass (0: none, it is finished)."""
     a = world.scene.image.adaptive
     if a is not None:
+        if state.done == 1:  # the first pass's other samples, and its border's
+            rect = as_rect(rect)
+            x0, y0, x1, y1 = first_pass_rect(world, rect, a.min_spp, a.max_spp, a.threshold)
+            border = (x1 - x0) * (y1 - y0) - rect.size
+            return rect.size * (a.min_spp - 1) + border * a.min_spp
         return int(state.live.size) * min(state.done, a.max_spp - state.done)
     return int(state.live.size) * (min(2 * state.done, world.spp) - state.done)
 

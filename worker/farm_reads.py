@@ -4,7 +4,18 @@ worker.queue.Queue (the read side of the same protocol; the keys are worker/keys
 
 from __future__ import annotations
 
-from .keys import ALL_JOBS, GROUP, K_DEAD, K_EVENTS, K_STATS, k_events, k_job, k_tiles
+from .keys import (
+    ALL_JOBS,
+    GROUP,
+    K_DEAD,
+    K_EVENTS,
+    K_STATS,
+    k_done,
+    k_events,
+    k_job,
+    k_pixels,
+    k_tiles,
+)
 
 
 def _s(x) -> str:
@@ -25,6 +36,14 @@ class FarmReads:
             if st is not None:
                 counts[_s(st)] = counts.get(_s(st), 0) + 1
         return counts
+
+    def pixel_tiles(self, job: str) -> set[int]:
+        """The indices of the tiles whose pixels are stored (HKEYS: the keys only, never the
+        pixels; a job has at most the API's max_tiles)."""
+        return {int(k) for k in self.r.hkeys(k_pixels(job))}
+
+    def committed_count(self, job: str) -> int:
+        return int(self.r.scard(k_done(job)))
 
     def stats(self) -> dict[str, float]:
         return {_s(k): float(v) for k, v in self.r.hgetall(K_STATS).items()}

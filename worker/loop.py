@@ -271,7 +271,7 @@ class Worker:
         seconds = time.perf_counter() - start
         per_sample = seconds / stats["eye"] if stats["eye"] else 0.0
         extra = {"state": encode_state(out), "spp": encode_spp(out.spp, tile.rect),
-                 "next_cost": per_sample * next_samples(world, out)}  # fmt: skip
+                 "next_cost": per_sample * next_samples(world, tile.rect, out)}  # fmt: skip
         return out.pixels, extra
 
     def _should_stop(self, tile: Tile):

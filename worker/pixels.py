@@ -79,11 +79,21 @@ def decode_state(state: bytes, pixels: bytes, spp: bytes,
         total2 = None if f["total2"] is None else np.frombuffer(f["total2"], "<f8").reshape(-1, 3)
     except (ValueError, KeyError, TypeError, msgpack.UnpackException) as exc:
         raise ValueError(f"a progressive tile's state that does not decode ({exc})") from None
-    if (len(total) != live.size or (total2 is not None and len(total2) != live.size)
-            or (live.size and not (0 <= live.min() and live.max() < r.size)) or done < 1):
+    if (
+        len(total) != live.size
+        or (total2 is not None and len(total2) != live.size)
+        or (live.size and not (0 <= live.min() and live.max() < r.size))
+        or done < 1
+    ):
         raise ValueError(f"a progressive tile's state that does not fit the {_where(r)}")
-    return Samples(done, live, total.copy(), None if total2 is None else total2.copy(),
-                   decode_pixels(pixels, r).copy(), decode_spp(spp, r).astype(np.int64))
+    return Samples(
+        done,
+        live,
+        total.copy(),
+        None if total2 is None else total2.copy(),
+        decode_pixels(pixels, r).copy(),
+        decode_spp(spp, r).astype(np.int64),
+    )
 
 
 def _where(r: Rect) -> str:

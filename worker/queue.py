@@ -98,6 +98,10 @@ JOB_FIELDS = (
     "width height tile_size priority revision rays worker_seconds spp max_depth owner "
     "progressive pass passes finishing probe adaptive max_spp"
 ).split()
+JOB_INTS = (
+    "tiles_total tiles_done width height tile_size priority revision rays spp max_depth "
+    "progressive finishing adaptive max_spp"
+).split()
 # the cost model's fields (worker/schedule.py, service/views.py's ETA), floats
 COST_FIELDS = ("cost_total", "cost_done", "pass_seconds", "pass_next", "pass_started_at")
 TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene", "pass", "prog")
@@ -275,11 +279,8 @@ class Queue(FarmReads, Schedule):
         if not raw:
             return None
         f = {_s(k): _s(v) for k, v in raw.items()}
-        ints = ("tiles_total", "tiles_done", "width", "height", "tile_size", "priority",
-                "revision", "rays", "spp", "max_depth", "progressive", "finishing", "adaptive",
-                "max_spp")
         out: dict = {k: f.get(k, "") for k in JOB_FIELDS}
-        for k in ints:
+        for k in JOB_INTS:
             out[k] = int(f.get(k) or 0)
         out["pass"] = int(f.get("pass") or 1)  # a job from before passes: one, done or not
         out["passes"] = int(f.get("passes") or 1)
@@ -550,11 +551,6 @@ class Queue(FarmReads, Schedule):
         """Every stored tile, read in HSCAN steps (no one command copies a huge job's hash)."""
         return {int(k): v for k, v in self.r.hscan_iter(k_pixels(job), count=SCAN_COUNT)}
 
-    def pixel_tiles(self, job: str) -> set[int]:
-        """The indices of the tiles whose pixels are stored (HKEYS: the keys only, never the
-        pixels; a job has at most the API's max_tiles)."""
-        return {int(k) for k in self.r.hkeys(k_pixels(job))}
-
     def some_tile_pixels(self, job: str, tiles: list[int]) -> list[bytes | None]:
         """The stored pixels of these tiles (None where there are none), in one HMGET: a big
         job's pixels read a batch at a time, never all at once (the previews)."""
@@ -562,9 +558,6 @@ class Queue(FarmReads, Schedule):
 
     def committed_tiles(self, job: str) -> set[int]:
         return {int(t) for t in self.r.sscan_iter(k_done(job), count=SCAN_COUNT)}
-
-    def committed_count(self, job: str) -> int:
-        return int(self.r.scard(k_done(job)))
 
     # -- heartbeats -----------------------------------------------------------------------------
     def heartbeat(self, worker: str, info: dict, ttl_s: float) -> bool:

@@ -37,8 +37,9 @@ def test_costs_weigh_the_tiles():
 def test_fixed_spp_later_passes_are_exact():
     """spp 10: passes trace 1, 1, 2, 4, 2 samples a pixel; pass 2 of 5 is under way, half done
     by cost 50 s after it started: it takes 100 s in all, the three after it 8 times that."""
-    r = rec(progressive=1, spp=10, passes=5, pass_started_at=NOW - 50,
-            cost_total=4.0, cost_done=2.0)
+    r = rec(
+        progressive=1, spp=10, passes=5, pass_started_at=NOW - 50, cost_total=4.0, cost_done=2.0
+    )
     r["pass"] = 1
     assert later_passes(r) == (2 + 4 + 2) / 1
     assert eta_seconds(r, NOW) == pytest.approx(50 + 800)
@@ -46,16 +47,21 @@ def test_fixed_spp_later_passes_are_exact():
     assert later_passes(r) == 0 and eta_seconds(r, NOW) == pytest.approx(50)
 
 
-def test_adaptive_later_passes_are_geometric():
-    """Pass 1 of 4: its committed tiles took 20 s and predict 10 s for their next pass, r = 0.5:
-    passes 2..4 cost 0.5 + 0.25 + 0.125 of pass 1."""
+def test_adaptive_later_passes():
+    """Pass 1 of 4 (one sample a pixel): its committed tiles took 20 s and predict 10 s for their
+    next pass (the rest of the first pass), r = 0.5, and the rounds after it are taken to cost
+    as much: 0.5 x 3. In pass 2 the rounds are geometric in the measured r: 0.5 + 0.25."""
     r = rec(progressive=1, adaptive=1, passes=4, pass_seconds=20.0, pass_next=10.0)
     r["pass"] = 0
-    assert later_passes(r) == pytest.approx(0.875)
+    assert later_passes(r) == pytest.approx(1.5)
     whole = 100 / 0.25
-    assert eta_seconds(r, NOW) == pytest.approx(whole * 0.75 + whole * 0.875)
+    assert eta_seconds(r, NOW) == pytest.approx(whole * 0.75 + whole * 1.5)
     eta = eta_seconds(r, NOW)
     assert progress(r, eta, NOW) == pytest.approx(100 / (100 + eta))
+    r["pass"] = 1
+    assert later_passes(r) == pytest.approx(0.75)
+    r["pass"] = 3  # the last pass: nothing after it
+    assert later_passes(r) == 0.0
 
 
 def test_no_eta_before_a_tile_or_once_finished():
@@ -71,4 +77,5 @@ def test_the_cli_prints_the_apis_eta():
            "finishing": False, "eta_s": 41.4}  # fmt: skip
     assert progress_note(job) == "tiles 3/12, pass 2/5, 41 s left"
     assert progress_note(job | {"progressive": False, "eta_s": None}) == (
-        "tiles 3/12, time left unknown")
+        "tiles 3/12, time left unknown"
+    )

@@ -26,7 +26,7 @@ from worker.queue import k_pixels
 from worker.redis_server import free_port
 
 LIMITS = dict(max_pixels=64 * 48, max_tiles=12, max_spp=16, max_depth=8, max_samples=64 * 48 * 8,
-              max_live_jobs=3, max_farm_jobs=5)  # fmt: skip
+              max_live_jobs=3, max_farm_jobs=5, max_progressive_pixels=32 * 24)  # fmt: skip
 BODY_TIMEOUT_S = 0.5
 
 
@@ -157,6 +157,17 @@ def test_live_jobs_are_limited(api, redis_client):
     job = api.get("/jobs").json()[0]["id"]
     assert api.post(f"/jobs/{job}/cancel").status_code == 200  # one less live job
     assert api.post("/jobs", json=doc(8, 8)).status_code == 201
+
+
+def test_a_progressive_job_over_its_pixel_limit_is_refused(api, redis_client):
+    """Its per-tile sums stay in Redis between passes: max_progressive_pixels bounds them."""
+    before = snapshot(redis_client)
+    r = api.post("/jobs", json=doc(40, 30), params={"progressive": "true"})
+    assert r.status_code == 422
+    assert (r.json()["limit"], r.json()["value"]) == ("max_progressive_pixels", 32 * 24)
+    assert "a progressive job of width x height = 40 x 30 = 1200" in r.json()["detail"]
+    assert snapshot(redis_client) == before
+    assert api.post("/jobs", json=doc(32, 24), params={"progressive": "true"}).status_code == 201
 
 
 def test_limits_endpoint_shows_the_settings(api):

@@ -92,7 +92,7 @@ def test_finish_ends_after_the_current_pass(api, farm, start_worker, redis_clien
     assert r.status_code == 200 and r.json()["finishing"] is True
     start_worker(name="w2")
     done = wait_status(api, job)
-    assert (done["pass"], done["passes"]) == (2, 4)
+    assert (done["pass"], done["passes"]) == (2, 5)
     img2, spp2 = passes_image(doc, 2)
     assert np.array_equal(exr(api, job), img2)
     assert not np.array_equal(img2, reference(doc))  # pass 3 would have changed it

@@ -51,7 +51,7 @@ def test_last_pass_is_render_tile_bit_for_bit(image):
         stats = new_stats()
         whole = render_tile(world, rect, stats)
         assert np.array_equal(states[-1].pixels, whole), rect
-        assert states[-1].live.size == 0 and next_samples(world, states[-1]) == 0
+        assert states[-1].live.size == 0 and next_samples(world, rect, states[-1]) == 0
 
 
 def test_rays_of_all_passes_are_render_tiles():
@@ -76,13 +76,14 @@ def test_fixed_spp_passes_double_the_samples():
     states = passes_of(world, rect)
     assert [s.spp.max() for s in states] == [1, 2, 4, 8, 10]
     # what each pass says the next will trace: 32 pixels x (next bound - this one)
-    assert [next_samples(world, s) for s in states] == [32, 64, 128, 64, 0]
+    assert [next_samples(world, rect, s) for s in states] == [32, 64, 128, 64, 0]
 
 
-def test_adaptive_passes_are_its_rounds():
+def test_adaptive_passes_are_sample_zero_the_first_pass_then_its_rounds():
     world = world_of(adaptive={"min_spp": 4, "max_spp": 32, "threshold": 0.02})
-    assert pass_count(world.scene.image) == 4  # 4 -> 8 -> 16 -> 32
-    assert pass_count(world_of(adaptive={"min_spp": 3, "max_spp": 20}).scene.image) == 4
+    assert pass_count(world.scene.image) == 5  # 1, 4 (+ border), then 8, 16, 32
+    assert pass_count(world_of(adaptive={"min_spp": 3, "max_spp": 20}).scene.image) == 5
+    assert pass_count(world_of(adaptive={"min_spp": 8, "max_spp": 8}).scene.image) == 2
     rect = Rect(0, 0, 40, 30)
     states = passes_of(world, rect)
     spp_map = np.zeros((30, 40), np.int64)
@@ -90,14 +91,29 @@ def test_adaptive_passes_are_its_rounds():
 
     render_tile_adaptive(world, rect, new_stats(), 4, 32, 0.02, spp_map)
     assert np.array_equal(states[-1].spp, spp_map)
-    for before, after in zip(states, states[1:], strict=False):
+    # pass 1: one sample in every pixel, the whole frame; pass 2 traces the 3 others (the
+    # tile is the image: no border)
+    assert (states[0].spp == 1).all() and states[0].live.size == rect.size
+    assert next_samples(world, rect, states[0]) == rect.size * 3
+    assert (states[1].spp == 4).all()
+    for before, after in zip(states[1:], states[2:], strict=False):
         # the next pass refines exactly the live pixels, each by `done` samples
-        assert next_samples(world, before) == before.live.size * before.done
+        assert next_samples(world, rect, before) == before.live.size * before.done
         grew = np.flatnonzero(after.spp.ravel() != before.spp.ravel())
         assert np.array_equal(grew, before.live)
         same = np.setdiff1d(np.arange(rect.size), before.live)
         assert np.array_equal(after.pixels.reshape(-1, 3)[same], before.pixels.reshape(-1, 3)[same])
-    assert states[0].live.size > 0  # the scene refines somewhere (else the test proves nothing)
+    assert states[1].live.size > 0  # the scene refines somewhere (else the test proves nothing)
+
+
+def test_the_second_pass_of_an_inner_tile_traces_its_border():
+    world = world_of(adaptive={"min_spp": 4, "max_spp": 32, "threshold": 0.02})
+    rect = Rect(8, 8, 24, 24)  # 16x16 inside the 40x30 image: an 18x18 first pass
+    state = render_pass(world, rect, 1, None, new_stats())
+    assert next_samples(world, rect, state) == 256 * 3 + (18 * 18 - 256) * 4
+    stats = new_stats()
+    render_pass(world, rect, 2, state, stats)
+    assert stats["eye"] == 256 * 3 + (18 * 18 - 256) * 4
 
 
 def test_a_pass_needs_the_state_before_it():
