@@ -153,7 +153,9 @@ def submit_job(
     check_live_jobs(queue.live_jobs_of(owner), queue.live_job_count(), settings)
     with tempfile.TemporaryDirectory(prefix="rayfarm-upload-") as tmp:
         checked = check_scene(
-            upload, Path(tmp), lambda scene: check_cost(scene, options.tile_size, settings, options.progressive)
+            upload,
+            Path(tmp),
+            lambda scene: check_cost(scene, options.tile_size, settings, options.progressive),
         )
     image = checked.scene.image
     name = options.name or (PurePosixPath(upload.doc_name).stem if upload.doc_name != "document"
