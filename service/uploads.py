@@ -30,7 +30,7 @@ YAML_TYPES = ("application/yaml", "application/x-yaml", "text/yaml", "text/x-yam
 ZIP_TYPES = ("application/zip", "application/x-zip-compressed", "application/x-zip")
 MULTIPART = "multipart/form-data"
 ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a local file header, or an empty archive
-FORM_FIELDS = ("tile_size", "priority", "name")
+FORM_FIELDS = ("tile_size", "priority", "name", "progressive")
 MAX_NAME = 200
 READ_CHUNK = 1 << 20
 

@@ -6,6 +6,7 @@ the whole frame; the convergence map is each pixel's samples."""
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -117,3 +118,11 @@ def test_progressive_must_be_a_boolean(api, value):
     files = {"scene": ("s.json", b"{}", "application/json")}
     r = api.post("/api/v1/jobs", data={"progressive": value}, files=files)
     assert r.status_code == 422 and "progressive" in r.text
+
+
+def test_progressive_as_a_form_field(api):
+    """The dashboard's form sends it as a multipart part, next to the scene."""
+    files = {"scene": ("s.json", json.dumps(feature_scene(16, 16)).encode(), "application/json")}
+    r = api.post("/api/v1/jobs", data={"progressive": "true"}, files=files)
+    assert r.status_code == 201, r.text
+    assert (r.json()["progressive"], r.json()["passes"]) == (True, 1)
