@@ -1,5 +1,6 @@
-// Operating the open job (farm-api.md "Operating jobs"): pause, resume, retry, cancel, delete, and
-// a new name or priority (PATCH). Each button shows only when the job's status allows it; the
+// Operating the open job (farm-api.md "Operating jobs"): pause, resume, retry, cancel, delete, a
+// progressive job's "good enough" (finish: it ends after its current pass), and a new name or
+// priority (PATCH). Each button shows only when the job's status allows it; the
 // API's refusals (409 and 422 name why) go to the job view's message area.
 
 import { api } from "./api.js";
@@ -19,6 +20,7 @@ export class JobControls {
     this.confirmTimer = 0;
     this.shownFor = null; // the job (id) the edit fields were filled from
     const on = (id, fn) => $(id, root).addEventListener("click", () => fn());
+    on("#jv-finish", () => this.act("finish", "Cannot finish"));
     on("#jv-pause", () => this.act("pause", "Cannot pause"));
     on("#jv-resume", () => this.act("resume", "Cannot resume"));
     on("#jv-retry", () => this.act("retry", "Cannot retry"));
@@ -139,6 +141,10 @@ export class JobControls {
     show("#jv-retry", s === "failed");
     show("#jv-cancel", isLive(s));
     show("#jv-delete", isFinished(s));
+    const finish = $("#jv-finish", root); // a live progressive job's, until asked
+    finish.hidden = !(job && job.progressive && isLive(s));
+    finish.disabled = this.busy || !job || job.finishing;
+    finish.textContent = job && job.finishing ? "Finishing…" : "Good enough";
     for (const [what, idle, asking] of [
       ["cancel", "Cancel job", "Click again to cancel"],
       ["delete", "Delete", "Click again to delete"],

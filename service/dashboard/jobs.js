@@ -1,7 +1,9 @@
 // The job list, newest first: one row per job, updated in place.
 
 import { serverNow } from "./api.js";
-import { ago, duration, el, etaText, isLive, jobLabel, localTime, ms, percent, setText } from "./util.js";
+import {
+  ago, duration, el, etaText, isLive, jobLabel, localTime, ms, passText, percent, setText,
+} from "./util.js";
 
 export class JobList {
   constructor(tbody, onPick) {
@@ -60,13 +62,14 @@ export class JobList {
     const c = {
       name: el("div", { class: "job-name" }), id: el("div", { class: "muted mono small" }),
       status: el("span", { class: "badge" }), bar: el("div", { class: "bar-fill" }),
-      pct: el("span", { class: "small" }), eta: el("td", { class: "num" }),
+      pct: el("span", { class: "small" }), pass: el("div", { class: "muted small job-pass" }),
+      eta: el("td", { class: "num" }),
       submitted: el("td"), took: el("td", { class: "num" }),
     };
     const tr = el("tr", { dataset: { job: job.id }, tabindex: 0, title: "Open this job" },
       el("td", {}, c.name, c.id),
       el("td", {}, c.status),
-      el("td", { class: "progress-cell" }, el("div", { class: "bar" }, c.bar), c.pct),
+      el("td", { class: "progress-cell" }, el("div", { class: "bar" }, c.bar), c.pct, c.pass),
       c.eta, c.submitted, c.took);
     if (job.id === this.selected) tr.classList.add("selected");
     return { tr, c, job };
@@ -88,6 +91,8 @@ export class JobList {
     c.bar.style.width = `${(job.progress || 0) * 100}%`;
     c.bar.className = `bar-fill ${job.status}`;
     setText(c.pct, `${percent(job.progress)} · ${job.tiles_done}/${job.tiles_total}`);
+    setText(c.pass, passText(job)); // a progressive job's
+    c.pass.hidden = !job.progressive;
     const eta = job.eta_s == null ? null : Math.max(0, job.eta_s - (now - this.fetchedAt) / 1000);
     setText(c.eta, job.status === "paused" ? "paused" : isLive(job.status) ? etaText(eta) : "—");
     const created = ms(job.created_at), started = ms(job.started_at);

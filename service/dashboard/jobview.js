@@ -1,8 +1,10 @@
 // One job, live: its image filling in tile by tile (tile events + preview.png), its numbers,
-// its controls (controls.js), its tiles' task records (tasks.js) and downloads.
+// its controls (controls.js), its tiles' task records (tasks.js) and downloads. A progressive
+// job's grid fills in again each pass (`pass` events), and passes.js shows its pass and map.
 
 import { API, ApiError, Stream, api, eventTime, serverNow } from "./api.js";
 import { JobControls } from "./controls.js";
+import { PassView } from "./passes.js";
 import { TaskView } from "./tasks.js";
 import { TileCanvas } from "./tiles.js";
 import {
@@ -12,6 +14,7 @@ import {
 
 const RATE_WINDOW_MS = 10_000;
 const JOB_REFRESH_MS = 1000; // GET /jobs/{id} at most this often while tiles arrive
+const SETTLE_MS = 100, SETTLE_TRIES = 100; // /tiles until a new pass has begun (the assembler's)
 
 export class JobView {
   constructor(root, { onStreamState, onChange, onDeleted }) {
@@ -24,6 +27,7 @@ export class JobView {
     this.stream = null;
     this.controls = new JobControls(root, this, { onDeleted });
     this.tasks = new TaskView(root, this.tiles);
+    this.passes = new PassView(root, this, $("#jv-canvas", root));
     this.clear();
   }
 
@@ -42,6 +46,7 @@ export class JobView {
     this.tiles.reset(null);
     this.controls.reset();
     this.tasks.reset(null);
+    this.passes.reset();
   }
 
   /** The same job from the top (after a retry: a new run with its own stream). */
@@ -71,6 +76,7 @@ export class JobView {
     this.job = job;
     this.fetchedAt = serverNow();
     this.tiles.reset(job);
+    this.tiles.pass = passShown(job);
     this.tasks.reset(job);
     // The tiles done so far come from /tiles (the events stream keeps only the last ~10,000
     // events); the stream then replays from ~10 s before its newest event (for the rates) and
@@ -84,12 +90,14 @@ export class JobView {
         if (this.gen !== gen) return;
         for (const t of snap.done) this.tiles.markDone(t, true);
         after = snap.replay_from;
+        if (betweenPasses(job) && snap.done.length >= snap.tiles_total) this.startPass(job.pass + 1);
       } catch (e) {
         if (this.gen !== gen) return; // else: the full replay from the first event will do
       }
       const stillThere = () => api(`/jobs/${id}`).then(() => true, (e) => e.status !== 404);
       this.stream = new Stream(`/jobs/${id}/events`, {
         tile: (d, eid) => this.onTile(d, eid),
+        pass: (d) => this.onPass(d),
         status: (d) => this.onStatus(d, true),
       }, (state) => this.streamState(state), stillThere, after);
     }
@@ -116,23 +124,79 @@ export class JobView {
 
   onTile(d, eventId) {
     if (!this.job) return;
-    this.tiles.markDone(d.tile);
     this.tileTimes.push(eventTime(eventId));
-    if (d.tiles_done > this.job.tiles_done) {
-      this.job.tiles_done = d.tiles_done;
-      this.job.progress = d.tiles_done / this.job.tiles_total;
+    if ((d.pass || 1) === this.tiles.pass) { // else a replayed tile of a pass before the grid's
+      this.tiles.markDone(d.tile);
+      if (d.tiles_done > this.job.tiles_done) {
+        this.job.tiles_done = d.tiles_done;
+        // a progressive job's progress is over all its passes: the API's (refresh)
+        if (!this.job.progressive) this.job.progress = d.tiles_done / this.job.tiles_total;
+      }
     }
     this.schedulePreview();
     this.refreshSoon();
     this.tasks.changed();
+    this.passes.changed();
     this.render();
+  }
+
+  /** A progressive job's pass is over: unless it was the last (or the job is finishing) the
+   * next one begins, and the grid fills in again. */
+  onPass(d) {
+    const job = this.job;
+    if (!job || !job.progressive || d.pass < this.tiles.pass) return; // replayed: the grid is past it
+    job.pass = Math.max(job.pass, d.pass);
+    job.passes = d.passes;
+    if (d.pass < d.passes && !job.finishing && isLive(job.status)) this.startPass(d.pass + 1);
+    this.schedulePreview();
+    this.refreshSoon(true);
+    this.passes.changed();
+    this.onChange(job);
+    this.render();
+  }
+
+  /** The grid of a new pass: none of its tiles done but those /tiles names once it has begun. */
+  startPass(pass) {
+    this.tiles.newPass(pass);
+    this.job.tiles_done = 0;
+    this.settle(pass);
+  }
+
+  /** The tiles already settled (no pass refines them) count as done: /tiles lists them once the
+   * assembler has begun the pass (until then it lists every tile of the pass before). */
+  async settle(pass, tries = 0) {
+    const id = this.job.id, gen = this.gen;
+    let snap = null;
+    try { snap = await api(`/jobs/${id}/tiles`); } catch (e) { /* again, below */ }
+    if (this.gen !== gen || this.tiles.pass !== pass || !isLive(this.job.status)) return;
+    if (!snap || snap.done.length >= snap.tiles_total) {
+      if (tries < SETTLE_TRIES) setTimeout(() => this.settle(pass, tries + 1), SETTLE_MS);
+      return;
+    }
+    this.tiles.settle(snap.done);
+    this.job.tiles_done = Math.max(this.job.tiles_done, this.tiles.done);
+    this.schedulePreview();
+    this.render();
+  }
+
+  /** The API's record, with what the stream has said since kept (the record may be from before
+   * the last events): a progressive job's passes finished and, while live, its tiles done in
+   * the grid's pass (the record's may be of the pass before). */
+  merged(record) {
+    const job = { ...record, tiles_done: Math.max(record.tiles_done, this.tiles.done) };
+    if (!record.progressive || !this.job) return job;
+    job.pass = Math.max(record.pass, this.job.pass);
+    if (isLive(record.status) && record.pass < this.tiles.pass) {
+      job.tiles_done = Math.max(this.job.tiles_done, this.tiles.done);
+    }
+    return job;
   }
 
   /** A status change: from the stream, a refresh, or an action's answer (`record`, the job's). */
   onStatus(d, fromStream = false, record = null) {
     if (!this.job) return;
     if (record) {
-      this.job = { ...record, tiles_done: Math.max(record.tiles_done, this.tiles.done) };
+      this.job = this.merged(record);
       this.onChange(this.job);
     }
     this.job.status = d.status;
@@ -141,12 +205,14 @@ export class JobView {
       // The server ends the stream after the final status: do not let EventSource reconnect.
       if (fromStream && this.stream) this.stream.close();
       if (this.tiles.finished !== d.status) {
+        if (d.status === "done" && this.job.progressive) this.tiles.allDone(); // its last pass's
         this.tiles.setFinished(d.status, this.job.error);
         this.schedulePreview(true);
       }
     }
     if (fromStream) this.refreshSoon(true);
     this.tasks.changed(true);
+    this.passes.changed();
     this.render();
   }
 
@@ -172,7 +238,7 @@ export class JobView {
       Object.assign(job, { status: this.job.status, error: this.job.error });
       this.refreshSoon();
     }
-    this.job = { ...job, tiles_done: Math.max(job.tiles_done, this.tiles.done) };
+    this.job = this.merged(job);
     this.fetchedAt = serverNow();
     this.raySamples.push({ t: this.fetchedAt, rays: job.stats.rays });
     while (this.raySamples.length > 2 && this.fetchedAt - this.raySamples[1].t > RATE_WINDOW_MS) {
@@ -256,12 +322,10 @@ export class JobView {
     return end > started ? job.stats.rays / ((end - started) / 1000) : null;
   }
 
-  /** Seconds left: the tiles left at the recent tile rate, else the server's estimate. */
+  /** Seconds left: the API's estimate (its cost model, a progressive job's later passes too:
+   * the job list's and `rayfarm submit --wait`'s), counted down since it came. */
   eta(now) {
-    const job = this.job, left = job.tiles_total - job.tiles_done;
-    const perSecond = this.tileRate(now);
-    if (left <= 0) return 0;
-    if (perSecond > 0 && this.tileTimes.length >= 3) return left / perSecond;
+    const job = this.job;
     return job.eta_s == null ? null : Math.max(0, job.eta_s - (now - this.fetchedAt) / 1000);
   }
 
@@ -273,6 +337,7 @@ export class JobView {
     setText($("#jv-message", root), this.message);
     $("#jv-message", root).hidden = !this.message;
     this.controls.draw();
+    this.passes.draw();
     if (!job) return;
     const now = serverNow();
     const live = isLive(job.status);
@@ -313,3 +378,11 @@ export class JobView {
       : "");
   }
 }
+
+/** The pass a job's grid is of: a progressive job's being rendered (its last, once done). */
+const passShown = (job) => (job.progressive ? Math.max(1, Math.min(job.pass + 1, job.passes)) : 1);
+
+/** A live progressive job whose last pass over was not its last: /tiles listing every tile then
+ * means the next has not begun (the assembler begins it). */
+const betweenPasses = (job) => job.progressive && isLive(job.status) && !job.finishing
+  && job.pass >= 1 && job.pass < job.passes;

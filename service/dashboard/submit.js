@@ -98,6 +98,7 @@ export class SubmitForm {
       const value = this.form.elements[name].value.trim();
       if (value) data.append(name, value);
     }
+    if (this.form.elements.progressive.checked) data.append("progressive", "true");
     button.disabled = true;
     setText(button, "Uploading…");
     this.showErrors(null);

@@ -1,5 +1,6 @@
 // The job's image on a canvas, over its tile grid: queued, rendering (and by whom), done, failed.
 // One canvas whatever the tile count; state lives in typed arrays and is drawn once per frame.
+// A progressive job's grid is that of the pass being rendered: it fills in again each pass.
 
 import { frameScheduler } from "./util.js";
 
@@ -7,6 +8,7 @@ export const QUEUED = 0, RENDERING = 1, DONE = 2, FAILED = 3;
 
 const STYLE = {
   veil: "rgba(10, 12, 17, 0.62)", // over queued tiles (the preview's checkerboard shows through)
+  earlier: "rgba(10, 12, 17, 0.38)", // over a later pass's queued tiles: an earlier pass's pixels
   fresh: "rgba(62, 207, 142, 0.40)", // done since the last preview fetch: pixels on their way
   rendering: "rgba(76, 141, 255, 0.30)",
   renderingEdge: "#6ea2ff",
@@ -48,7 +50,27 @@ export class TileCanvas {
     this.final = false;
     this.finished = null; // the job's final status, once known
     this.marked = -1; // the tile the task view points at (an outline), or -1
+    this.pass = 1; // the pass the grid is of (a progressive job's; 1 for a plain one)
     this.invalidate();
+  }
+
+  /** A progressive job's next pass begins: its tiles are queued again (showing the pass before's
+   * pixels), none done until its events come or settle() names the tiles no pass refines. */
+  newPass(pass) {
+    this.pass = pass;
+    this.state.fill(QUEUED);
+    this.fresh.fill(0);
+    this.fromSnapshot.fill(0);
+    this.workerOf = new Map();
+    this.done = 0;
+    this.previewTiles = 0;
+    this.final = false;
+    this.invalidate();
+  }
+
+  /** The tiles done in this pass per /tiles: the settled ones, and any of the pass already in. */
+  settle(done) {
+    for (const t of done) if (this.state[t] !== DONE) this.markDone(t, true);
   }
 
   get size() { return this.state.length; }
@@ -155,7 +177,7 @@ export class TileCanvas {
     }
     Object.assign(this.canvas.dataset, { // for people poking around, and for the tests
       tilesTotal: this.size, tilesDone: this.done, previewTiles: this.previewTiles, final: this.final ? "1" : "",
-      duplicates: this.duplicates, scale: s,
+      duplicates: this.duplicates, scale: s, pass: this.pass,
     });
     this.onDraw();
     const ts = job.tile_size * s;
@@ -182,7 +204,7 @@ export class TileCanvas {
       ctx.fillStyle = color;
       ctx.fill();
     };
-    fill(STYLE.veil, (t) => this.state[t] === QUEUED);
+    fill(this.pass > 1 ? STYLE.earlier : STYLE.veil, (t) => this.state[t] === QUEUED);
     fill(STYLE.fresh, (t) => this.state[t] === DONE && this.fresh[t]);
     fill(STYLE.rendering, (t) => this.state[t] === RENDERING);
     fill(STYLE.failed, (t) => this.state[t] === FAILED);

@@ -72,6 +72,17 @@ export const shortId = (id) => (id || "").slice(0, 6);
 
 export const jobLabel = (job) => job.name || `job ${shortId(job.id)}`;
 
+/** A progressive job's pass: "pass 2 of 5" (the pass being rendered; "· finishing" once asked to
+ * end after it), "pass 3 of 5 · ended early" when done before its last; "" for a plain job. */
+export function passText(job) {
+  if (!job || !job.progressive) return "";
+  const done = job.status === "done";
+  const shown = done ? job.pass : Math.min(job.pass + 1, job.passes);
+  const note = done ? (job.pass < job.passes ? " · ended early" : "")
+    : job.finishing && isLive(job.status) ? " · finishing" : "";
+  return `pass ${Math.max(1, shown)} of ${job.passes}${note}`;
+}
+
 /** Coalesces calls into one per animation frame. */
 export function frameScheduler(fn) {
   let pending = 0;
