@@ -23,6 +23,7 @@ from redis.backoff import ExponentialWithJitterBackoff
 from redis.retry import Retry
 
 from worker.controls import JobControls
+from worker.history import History
 from worker.queue import Queue
 
 from .assembler import Assembler, start_assembler
@@ -30,7 +31,18 @@ from .auth import authenticate
 from .handlers import install_error_handlers, install_error_schema
 from .metrics import metrics_registry
 from .previews import PreviewCache
-from .routes import controls, dashboard, events, health, images, jobs, limits, tokens, workers
+from .routes import (
+    controls,
+    dashboard,
+    events,
+    health,
+    images,
+    jobs,
+    limits,
+    throughput,
+    tokens,
+    workers,
+)
 from .settings import Settings, get_settings
 from .streams import StreamBroker
 from .timeouts import BodyTimeout
@@ -66,6 +78,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.queue = queue
     app.state.controls = JobControls(queue)
     app.state.tokens = TokenStore(client)
+    app.state.history = History(client, settings.history_period_s)
     app.state.metrics = metrics_registry(queue)
     app.state.sse_limiter = anyio.CapacityLimiter(SSE_THREADS)
     app.state.previews = PreviewCache()
@@ -78,6 +91,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
             settings.assemble_interval_s,
             settings.reconcile_interval_s,
             settings.job_ttl_s,
+            app.state.history,
         )
         app.state.assembler = assembler
         thread, stop = start_assembler(assembler)
@@ -124,7 +138,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_schema(app)
     app.add_middleware(BodyTimeout, timeout_s=app.state.settings.body_timeout_s)
     # every /api/v1 route needs a token (service/auth.py), but /healthz and signing in
-    for module in (jobs, controls, images, events, workers, limits, tokens):
+    for module in (jobs, controls, images, events, workers, throughput, limits, tokens):
         app.include_router(module.router, prefix=API, dependencies=[Depends(authenticate)],
                            responses=AUTH_ERRORS)  # fmt: skip
     app.include_router(tokens.session, prefix=API, responses=AUTH_ERRORS)

@@ -1,7 +1,9 @@
 """The assembler: stitches jobs whose tiles are all committed into image files, marks them done.
 
-It also reconciles every couple of seconds (re-queueing tiles lost from the streams) and deletes
-finished jobs older than the retention time (job_ttl_s), a bounded batch per round. It is
+It also reconciles every couple of seconds (re-queueing tiles lost from the streams), deletes
+finished jobs older than the retention time (job_ttl_s), a bounded batch per round, and samples
+the farm's throughput history (worker/history.py: one sample per period between all the API
+processes, whose assemblers all try a few times a period). It is
 idempotent: files are written atomically (temp file, then rename) before `mark_done`, which only
 a live job accepts, so two assemblers, or a restart mid-assembly, only rewrite the same bytes.
 """
@@ -19,6 +21,7 @@ import redis
 
 from tracer.imageio import ImageWriter
 from tracer.tiles import tile_grid
+from worker.history import ATTEMPTS, History
 from worker.queue import LIVE, Queue, Status, now_s
 
 from .imaging import image_path, job_dir, stitch_band
@@ -44,19 +47,25 @@ class Assembler:
         interval_s: float = 0.25,
         reconcile_s: float = 2.0,
         job_ttl_s: float = 0.0,
+        history: History | None = None,
     ) -> None:
         self.queue = queue
         self.data_dir = Path(data_dir)
         self.interval_s = interval_s
         self.reconcile_s = reconcile_s
         self.job_ttl_s = job_ttl_s  # finished jobs older than this are deleted (0: never)
+        self.history = history  # the throughput history it samples (None: none)
         self.assembled = 0  # jobs this instance marked done
         self.expired = 0  # jobs this instance deleted as expired
 
     def run(self, stop: threading.Event) -> None:
-        last_reconcile = float("-inf")
+        last_reconcile = last_sample = float("-inf")
         while not stop.is_set():
             try:
+                h = self.history
+                if h is not None and time.monotonic() - last_sample >= h.period_s / ATTEMPTS:
+                    last_sample = time.monotonic()
+                    h.sample()
                 if time.monotonic() - last_reconcile >= self.reconcile_s:
                     requeued = self.queue.reconcile_all()
                     last_reconcile = time.monotonic()

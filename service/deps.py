@@ -9,6 +9,7 @@ from fastapi import Depends, Request
 from prometheus_client import CollectorRegistry
 
 from worker.controls import JobControls
+from worker.history import History
 from worker.queue import Queue
 
 from .previews import PreviewCache
@@ -44,6 +45,11 @@ def get_broker(request: Request) -> StreamBroker:
     return request.app.state.broker
 
 
+def get_history(request: Request) -> History:
+    """The farm's throughput history (worker/history.py) on the process's Redis client."""
+    return request.app.state.history
+
+
 def get_metrics_registry(request: Request) -> CollectorRegistry:
     return request.app.state.metrics
 
@@ -56,3 +62,4 @@ PreviewsDep = Annotated[PreviewCache, Depends(get_previews)]
 BrokerDep = Annotated[StreamBroker, Depends(get_broker)]
 LimiterDep = Annotated[anyio.CapacityLimiter, Depends(get_sse_limiter)]
 RegistryDep = Annotated[CollectorRegistry, Depends(get_metrics_registry)]
+HistoryDep = Annotated[History, Depends(get_history)]

@@ -61,6 +61,8 @@ class Settings(BaseModel):
     probe_tiles: int = Field(64, ge=2)
     assemble_interval_s: float = Field(0.25, gt=0)  # assembler's longest wait (wake-ups end it)
     reconcile_interval_s: float = Field(2.0, gt=0)  # how often it re-queues lost tiles
+    # the farm's throughput history (worker/history.py): a sample every this many seconds
+    history_period_s: float = Field(5.0, gt=0, le=60)
     keepalive_s: float = Field(15.0, gt=0)  # SSE comment line period
     # retention: finished jobs (done, failed, cancelled) older than this are deleted with their
     # pixels, files and (once unused) scene by the assembler's sweep; 0 keeps them for ever

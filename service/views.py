@@ -9,7 +9,7 @@ from typing import Any
 from pydantic import BaseModel, Field
 
 from tracer.passes import fixed_bounds
-from worker.queue import FINISHED
+from worker.queue import BLOCK_AFTER, FINISHED
 
 
 class JobStats(BaseModel):
@@ -75,8 +75,24 @@ class TileDetail(BaseModel):
 class JobTilesDetail(JobTiles):
     tiles: list[TileDetail]
     blocked_workers: list[str] = Field(
-        [], description="workers kept off the job: 3 of its tiles raised on each (a retry "
-        "clears it)")  # fmt: skip
+        [], description="workers kept off the job: block_after of its tiles raised on each "
+        "(a retry clears it)")  # fmt: skip
+    block_after: int = Field(BLOCK_AFTER, description="a worker on which this many of the "
+                             "job's tiles raised is kept off it")  # fmt: skip
+
+
+class ThroughputSample(BaseModel):
+    t: float = Field(description="Unix time, seconds (Redis's clock, the same for every API "
+                     "process)")  # fmt: skip
+    tiles_done: int = Field(description="tiles committed by the whole farm, running total")
+    rays: int = Field(description="rays traced in committed tiles, running total")
+
+
+class Throughput(BaseModel):
+    period_s: float = Field(description="the history's sampling period")
+    now: ThroughputSample = Field(description="the totals at the time of this answer")
+    samples: list[ThroughputSample] = Field(
+        description="the history's samples of the last since_s seconds, oldest first")  # fmt: skip
 
 
 class JobPatch(BaseModel):

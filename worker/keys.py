@@ -45,6 +45,8 @@ Keys (prefix `rf:`; job ids are 12 hex characters, scene ids are sha256 hex):
                                    tile_s:<bucket>; jobs_submitted, jobs_done, jobs_failed,
                                    jobs_cancelled (each finish counted); job_s_sum and
                                    job_s:<bucket> (done jobs' seconds from submission)
+    rf:history             STREAM  the farm's running totals tiles_done and rays (rf:stats)
+                                   sampled every few seconds, ~30 min kept (worker/history.py)
 
 The API's tokens and sessions are under `rfauth:` (service/tokens.py), outside the pattern
 `rf:*` that the workers' Redis ACL user may touch.
@@ -155,6 +157,7 @@ def k_alive(worker: str) -> str:
 K_JOBS, K_ACTIVE, K_ASSEMBLE, K_DEAD = "rf:jobs", "rf:active", "rf:assemble", "rf:dead"
 K_WAKE, K_FINISHED = "rf:assemble:wake", "rf:finished"
 K_EVENTS, K_WORKERS, K_STATS = "rf:events", "rf:workers", "rf:stats"
+K_HISTORY = "rf:history"
 
 
 WORKER_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._:@-]{0,127}")  # a consumer name we accept
