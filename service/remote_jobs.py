@@ -1,7 +1,8 @@
 """`rayfarm jobs`: list and operate jobs through the API (farm-api.md "Operating jobs").
 
     rayfarm jobs                          the jobs, newest first
-    rayfarm jobs show ID                  one job, and its tiles by state
+    rayfarm jobs show ID                  one job, its tiles by state, its failed tiles and
+                                          the workers kept off it (blocked_workers)
     rayfarm jobs cancel|pause|resume|retry|finish|rm ID   (finish: a progressive job ends
                                           after its current pass)
     rayfarm jobs priority ID N
@@ -78,6 +79,7 @@ def _run(farm: Remote, verb: str, rest: list[str]) -> int:
             for t in tiles.json()["tiles"]:
                 states[t["state"]] = states.get(t["state"], 0) + 1
             out["tiles_by_state"] = states
+            out["blocked_workers"] = tiles.json().get("blocked_workers", [])  # kept off the job
             failed = [t for t in tiles.json()["tiles"] if t["state"] == "failed"]
             if failed:
                 out["failed_tiles"] = [{k: t[k] for k in ("tile", "worker", "attempts", "error")}

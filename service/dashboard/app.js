@@ -1,10 +1,12 @@
 // The dashboard: wires the job list, the job view, workers, the chart and the submit form to the
 // API. Live over SSE (/api/v1/events for the farm, the open job's own stream); the only polls are
-// /workers every 2 s (for an admin) and the job list on status events (and every 2 s while jobs
-// are live). Nothing is asked of the API before the page is signed in (signin.js).
+// /workers every 2 s (for an admin), the farm's throughput every 2 s (the last minutes of it at
+// once when the page opens, and whatever a hidden tab missed when it shows again) and the job
+// list on status events (and every 2 s while jobs are live). Nothing is asked of the API before
+// the page is signed in (signin.js).
 
-import { Stream, api, serverNow, whenUnauthorized } from "./api.js";
-import { ThroughputChart } from "./chart.js";
+import { Stream, api, whenUnauthorized } from "./api.js";
+import { HISTORY_S, ThroughputChart } from "./chart.js";
 import { JobList } from "./jobs.js";
 import { JobView } from "./jobview.js";
 import { sessionEnded, showSession, signIn } from "./signin.js";
@@ -54,9 +56,7 @@ function route() {
 window.addEventListener("hashchange", route);
 $("#jv-close").addEventListener("click", () => { location.hash = ""; });
 
-// -- the job list, and the farm's throughput from its counters ---------------------------------
-const seen = new Map(); // job id → {tiles, rays} at the last listing
-const totals = { tiles: 0, rays: 0 }; // committed since this page opened
+// -- the job list ---------------------------------------------------------------------------------
 let listed = false, refreshing = null, refreshAgain = false;
 
 async function refreshJobs() {
@@ -64,7 +64,6 @@ async function refreshJobs() {
   refreshing = (async () => {
     try {
       const jobs = await api("/jobs?limit=100");
-      countThroughput(jobs);
       list.set(jobs);
       workers.setJobNames(jobs);
       if (!listed && !location.hash) autoOpen(jobs);
@@ -77,21 +76,6 @@ async function refreshJobs() {
   if (refreshAgain) { refreshAgain = false; refreshJobs(); }
 }
 
-function countThroughput(jobs) {
-  const ids = new Set();
-  for (const j of jobs) {
-    ids.add(j.id);
-    const prev = seen.get(j.id) || (listed ? { tiles: 0, rays: 0 } : null);
-    if (prev) {
-      totals.tiles += Math.max(0, j.tiles_done - prev.tiles);
-      totals.rays += Math.max(0, j.stats.rays - prev.rays);
-    }
-    seen.set(j.id, { tiles: j.tiles_done, rays: j.stats.rays });
-  }
-  for (const id of seen.keys()) if (!ids.has(id)) seen.delete(id);
-  chart.add(serverNow(), totals.tiles, totals.rays);
-}
-
 /** On first load without a job in the address: show what the farm is busy with. */
 function autoOpen(jobs) {
   const job = jobs.find((j) => j.status === "rendering") || jobs.find((j) => isLive(j.status));
@@ -102,6 +86,21 @@ let statusTimer = 0;
 function onFarmStatus() { // coalesce bursts of status events into one listing
   clearTimeout(statusTimer);
   statusTimer = setTimeout(refreshJobs, 150);
+}
+
+// -- the farm's throughput: its counters' history, then their totals at each poll ---------------
+let throughputAt = 0; // performance.now() of the last answer (0: none yet)
+
+async function pollThroughput() {
+  // the first poll asks for the chart's whole window; later ones for what came since the last
+  // answer (a tab hidden for minutes gets the history it missed), never less than 10 s
+  const gap = throughputAt ? (performance.now() - throughputAt) / 1000 + 5 : HISTORY_S;
+  const since = Math.ceil(Math.min(HISTORY_S, Math.max(10, gap)));
+  try {
+    chart.feed(await api(`/throughput?since_s=${since}`));
+    throughputAt = performance.now();
+    summary();
+  } catch (e) { /* the next tick tries again */ }
 }
 
 // -- workers (an admin's view: a user's token sees its own jobs only) -----------------------------
@@ -150,8 +149,8 @@ function start(me) {
   setInterval(() => {
     if (document.hidden) return;
     pollWorkers();
+    pollThroughput();
     if (list.anyLive()) refreshJobs();
-    else chart.add(serverNow(), totals.tiles, totals.rays);
   }, POLL_MS);
 
   setInterval(() => { // clocks: ages, durations, ETAs
@@ -162,12 +161,13 @@ function start(me) {
   }, 1000);
 
   document.addEventListener("visibilitychange", () => {
-    if (!document.hidden) { refreshJobs(); pollWorkers(); }
+    if (!document.hidden) { refreshJobs(); pollWorkers(); pollThroughput(); }
   });
 
   route();
   refreshJobs();
   pollWorkers();
+  pollThroughput();
 }
 
 signIn().then(start);

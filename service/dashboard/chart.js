@@ -1,11 +1,15 @@
 // Farm-wide throughput over the last minutes, drawn on a canvas (no chart library).
-// Fed with running totals of committed tiles and rays (from the job list polls); a point's rate
-// is the change over the last few seconds, which smooths the polls' jitter.
+// Fed with the farm's running totals of committed tiles and rays (GET /throughput: the history
+// the API samples every few seconds, then the totals at each poll), so a page opened now shows
+// the last minutes at once; a point's rate is the change over the last few seconds, which
+// smooths the polls' jitter. The canvas's data-points, data-from (the oldest point's time, ms)
+// and data-peak (the highest tiles per second shown) say what it holds.
 
 import { count, frameScheduler } from "./util.js";
 
 const WINDOW_MS = 5 * 60_000;
 const SMOOTH_MS = 4000;
+export const HISTORY_S = (WINDOW_MS + SMOOTH_MS) / 1000; // what a page asks for when it opens
 
 export class ThroughputChart {
   constructor(canvas) {
@@ -18,18 +22,29 @@ export class ThroughputChart {
     new ResizeObserver(() => this.invalidate()).observe(canvas.parentElement);
   }
 
+  /** A GET /throughput answer: its samples and its totals now, those newer than we have. */
+  feed(body) {
+    for (const p of [...body.samples, body.now]) this.add(p.t * 1000, p.tiles_done, p.rays);
+  }
+
   add(t, tiles, rays) {
     const s = this.samples;
+    if (s.length && t <= s[s.length - 1].t) return; // known already (polls overlap the history)
     if (this.since == null) this.since = t;
     s.push({ t, tiles, rays });
     while (s.length > 2 && t - s[1].t > WINDOW_MS + SMOOTH_MS) s.shift();
     let j = s.length - 2;
     while (j > 0 && t - s[j].t < SMOOTH_MS) j--;
     if (j >= 0 && t > s[j].t) {
-      const dt = (t - s[j].t) / 1000;
-      this.points.push({ t, tiles: (tiles - s[j].tiles) / dt, rays: (rays - s[j].rays) / dt });
+      const dt = (t - s[j].t) / 1000; // totals start again from 0 if Redis was emptied
+      this.points.push({ t, tiles: Math.max(0, tiles - s[j].tiles) / dt,
+                         rays: Math.max(0, rays - s[j].rays) / dt }); // prettier-ignore
     }
     while (this.points.length && t - this.points[0].t > WINDOW_MS) this.points.shift();
+    const d = this.canvas.dataset, pts = this.points;
+    d.points = pts.length;
+    d.from = pts.length ? pts[0].t : "";
+    d.peak = pts.reduce((m, p) => Math.max(m, p.tiles), 0);
     this.invalidate();
   }
 

@@ -1,5 +1,6 @@
 // The task view: each tile's task record (GET /jobs/{id}/tiles?detail=true) as a tooltip over the
-// tile grid (hover; a click pins it) and a sortable table of the slowest tiles and the failed ones.
+// tile grid (hover; a click pins it), a sortable table of the slowest tiles and the failed ones,
+// and the workers kept off the job (its blocklist: block_after of its tiles raised on each).
 // The records are fetched when the view opens and again when tiles finish or the status changes,
 // at most once a second (and no more often than three times what a fetch takes: a job of
 // thousands of tiles does not fetch per tile).
@@ -24,6 +25,9 @@ export class TaskView {
     this.figure = this.canvas.closest(".jv-figure");
     this.tip = $("#jv-tip", root);
     this.tbody = $("#jv-tasks", root);
+    this.blockedLine = el("p", { id: "jv-blocked", class: "blocked small", hidden: true,
+      title: "These workers take none of this job's tiles; a retry of the job clears the list." });
+    $("#jv-tasks-summary", root).closest("header").after(this.blockedLine);
     this.sort = { key: "seconds", dir: -1 };
     this.gen = 0;
     const head = $("#jv-tasks-head", root);
@@ -59,11 +63,12 @@ export class TaskView {
     this.gen++;
     Object.assign(this, {
       job, records: [], byTile: new Map(), pinned: null, hovered: null, timer: 0, busy: false,
-      again: false, lastAt: 0, gap: MIN_GAP_MS, fetched: false,
+      again: false, lastAt: 0, gap: MIN_GAP_MS, fetched: false, blocked: [], blockAfter: 0,
     });
     this.tiles.mark(-1);
     this.hideTip();
     this.drawTable();
+    this.drawBlocked();
     if (job) this.changed(true);
   }
 
@@ -89,8 +94,11 @@ export class TaskView {
       this.records = body.tiles;
       this.byTile = new Map(body.tiles.map((r) => [r.tile, r]));
       this.fetched = true;
+      this.blocked = body.blocked_workers || [];
+      this.blockAfter = body.block_after;
       this.drawTable();
       this.drawTip();
+      this.drawBlocked();
     } catch (e) {
       if (this.gen !== gen) return; // else: the next change tries again
     } finally {
@@ -183,6 +191,16 @@ export class TaskView {
         r.error ? row("Last error", r.error, "tip-error") : null),
       el("div", { class: "muted small" }, this.pinned != null ? "pinned · click the tile again to unpin"
         : this.fetched ? "click to pin" : "loading the task records…"));
+  }
+
+  /** "kept off this job: w1, w2 (3 of its tiles failed on each)", or nothing. */
+  drawBlocked() {
+    const line = this.blockedLine, ws = this.blocked;
+    line.hidden = !ws.length;
+    const names = ws.flatMap((w, i) => [i ? ", " : null,
+      el("span", { class: "mono", dataset: { worker: w } }, w)]);
+    const failed = `${this.blockAfter} of its tiles failed on ${ws.length > 1 ? "each" : "it"}`;
+    line.replaceChildren("kept off this job: ", ...names.filter((n) => n != null), ` (${failed})`);
   }
 
   /** The slowest done tiles and every failed one, sorted by the chosen column. */
