@@ -1,5 +1,5 @@
 """The dashboard's progressive jobs (issue 15) end to end in headless Chromium against a real
-farm on loopback: the form's "progressive" checkbox, the pass shown ("pass 2 of 4", "finishing")
+farm on loopback: the form's "progressive" checkbox, the pass shown ("pass 2 of 5", "finishing")
 in the job view and the list, the tile grid filling in again each pass, the convergence map
 (samples.png) in place of the image, and "Good enough" (POST /jobs/{id}/finish). Fixtures:
 conftest.py; helpers: test_dashboard.py."""
@@ -76,13 +76,13 @@ def test_a_progressive_job_from_the_form_shows_its_passes_to_the_plain_jobs_imag
     page, api_server, api, workers, queue, tmp_path
 ):
     """The checkbox sends progressive: the job view says which pass it is in, pass after pass,
-    its grid filling in again each pass, to "pass 4 of 4" and done; its image is the plain job's,
+    its grid filling in again each pass, to "pass 5 of 5" and done; its image is the plain job's,
     byte for byte, and the canvas shows it; the list shows the pass; the convergence map toggles
     in (samples.png, loaded) and out. A plain job shows none of it."""
     start_workers(workers, queue, 2)
     open_dashboard(page, api_server)
     page.evaluate(WATCH_PASSES_JS)
-    doc = adaptive_scene(192, 144)  # 108 tiles; 4 passes, each re-rendering fewer of them
+    doc = adaptive_scene(192, 144)  # 108 tiles; 5 passes, each re-rendering fewer of them
     page.set_input_files("#scene-file", str(write_scene(tmp_path, "scene.json", doc)))
     page.fill("input[name=name]", "in passes")
     page.check("input[name=progressive]")
@@ -97,24 +97,24 @@ def test_a_progressive_job_from_the_form_shows_its_passes_to_the_plain_jobs_imag
     expect(page.locator("#job-view")).to_have_attribute("data-status", "done", timeout=60_000)
     wait_canvas(page, "d.final === '1'")
     job = api.get(f"/api/v1/jobs/{job_id}").json()
-    assert (job["progressive"], job["pass"], job["passes"]) == (True, 4, 4)
+    assert (job["progressive"], job["pass"], job["passes"]) == (True, 5, 5)
     assert job["tiles_done"] == job["tiles_total"] == 108
-    expect(page.locator("#jv-pass")).to_have_text("pass 4 of 4")
+    expect(page.locator("#jv-pass")).to_have_text("pass 5 of 5")
     expect(page.locator("#jv-tiles")).to_have_text("108 / 108")
     expect(page.locator("#jv-finish")).to_be_hidden()
-    expect(row.locator(".job-pass")).to_have_text("pass 4 of 4")
+    expect(row.locator(".job-pass")).to_have_text("pass 5 of 5")
     assert_shows_final_image(page, api, job, tmp_path)
 
     seen = page.evaluate("window.__passes")
     texts = [s["text"] for s in seen if s["text"]]
     shown = [t for i, t in enumerate(texts) if i == 0 or t != texts[i - 1]]
-    assert shown == [f"pass {k} of 4" for k in range(1, 5)], shown
+    assert shown == [f"pass {k} of 5" for k in range(1, 6)], shown
     grids = [s["grid"] for s in seen]
-    assert grids == sorted(grids) and set(grids) == {1, 2, 3, 4}, grids
-    for k in (2, 3, 4):  # each later pass's grid starts again and fills in (settled tiles too)
+    assert grids == sorted(grids) and set(grids) == {1, 2, 3, 4, 5}, grids
+    for k in (2, 3, 4, 5):  # each later pass's grid starts again and fills in (settled tiles too)
         done = [s["done"] for s in seen if s["grid"] == k]
         assert done[0] < 108 and done == sorted(done), (k, done)
-    assert (seen[-1]["grid"], seen[-1]["done"]) == (4, 108)
+    assert (seen[-1]["grid"], seen[-1]["done"]) == (5, 108)
     shot(page, "progressive-done")
 
     page.click("#jv-show-samples")
@@ -148,19 +148,19 @@ def test_a_progressive_job_from_the_form_shows_its_passes_to_the_plain_jobs_imag
 def test_good_enough_ends_a_slow_progressive_job_after_its_current_pass(
     page, api_server, api, workers, queue, tmp_path
 ):
-    """One worker on a job of 11 passes, each twice as long as the one before (threshold 0:
+    """One worker on a job of 12 passes, each twice as long as the one before (threshold 0:
     every pixel to max_spp): the map, shown while it renders, is fetched again as tiles come in;
     "Good enough" once pass 1 is over says finishing (and can't be clicked again); the job ends
     done after the pass it was in, short of its last, its final image on the canvas."""
     start_workers(workers, queue, 1)
     doc = adaptive_scene(128, 96, max_spp=4096, threshold=0.0)
     job = submit(api, doc, progressive="true", name="good enough")
-    assert job["passes"] == 11
+    assert job["passes"] == 12
     open_dashboard(page, api_server, f"#job/{job['id']}")
     finish = page.locator("#jv-finish")
     expect(finish).to_be_visible()
     expect(finish).to_have_text("Good enough")
-    expect(page.locator("#jv-pass")).to_have_text(re.compile(r"^pass \d+ of 11$"))
+    expect(page.locator("#jv-pass")).to_have_text(re.compile(r"^pass \d+ of 12$"))
 
     page.click("#jv-show-samples")
     page.wait_for_function(MAP_LOADED_JS, arg=[job["id"], 128, 96])
@@ -183,10 +183,10 @@ def test_good_enough_ends_a_slow_progressive_job_after_its_current_pass(
     expect(page.locator("#job-view")).to_have_attribute("data-status", "done", timeout=60_000)
     wait_canvas(page, "d.final === '1'")
     done = api.get(f"/api/v1/jobs/{job['id']}").json()
-    assert done["status"] == "done" and 2 <= done["pass"] < done["passes"] == 11
-    expect(page.locator("#jv-pass")).to_have_text(f"pass {done['pass']} of 11 · ended early")
+    assert done["status"] == "done" and 2 <= done["pass"] < done["passes"] == 12
+    expect(page.locator("#jv-pass")).to_have_text(f"pass {done['pass']} of 12 · ended early")
     expect(finish).to_be_hidden()
     row = page.locator(f"#jobs tr[data-job='{job['id']}']")
-    expect(row.locator(".job-pass")).to_have_text(f"pass {done['pass']} of 11 · ended early")
+    expect(row.locator(".job-pass")).to_have_text(f"pass {done['pass']} of 12 · ended early")
     assert_shows_final_image(page, api, done, tmp_path)
     shot(page, "progressive-good-enough")
