@@ -60,9 +60,13 @@ def test_samples_of_the_farm_totals_appear_as_tiles_commit(api, start_worker, re
 
     def caught_up():
         body = throughput(api)
-        return body if body["samples"][-1]["tiles_done"] == 12 else None
+        samples = body["samples"]
+        # the last commit's sample, and (for since_s below) samples older than a second: a
+        # fast render of the job can be over in less
+        ok = samples[-1]["tiles_done"] == 12 and samples[-1]["t"] - samples[0]["t"] > 1.5
+        return body if ok else None
 
-    body = wait_for(caught_up, 10, "a sample after the last commit")
+    body = wait_for(caught_up, 10, "a sample after the last commit, 1.5 s after the first")
     samples = body["samples"]
     assert body["period_s"] == PERIOD_S
     assert samples[-1] == {"t": samples[-1]["t"], "tiles_done": 12, "rays": rays}
