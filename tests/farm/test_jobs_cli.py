@@ -153,3 +153,42 @@ def test_retry_a_failed_job_and_cancel(up, redis_server, tmp_path):
     wait_done(base, token, job)
     np.testing.assert_array_equal(image(base, token, job, tmp_path),
                                   render_image(World(load_scene(doc)), TILE))  # fmt: skip
+
+
+def test_submit_progressive_wait_and_finish(up, tmp_path):
+    """`rayfarm submit --progressive --wait -o`: the image of the last pass, bit-identical to a
+    local render; `rayfarm jobs finish` ends a progressive job after its current pass, and is
+    refused (409) for a plain one."""
+    base, token, env = up
+    doc = feature_scene(64, 48)
+    doc["image"]["adaptive"] = {"min_spp": 4, "max_spp": 16, "threshold": 0.02}
+    path = tmp_path / "prog.json"
+    path.write_text(json.dumps(doc))
+    out = tmp_path / "prog.exr"
+    res = subprocess.run([*RAYFARM, "submit", str(path), "--progressive", "--tile-size",
+                          str(TILE), "-o", str(out)], env=env, capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "4 passes" in res.stdout  # sample 0, the rest of the first pass, 8 and 16 spp
+    np.testing.assert_array_equal(read_image(out)[0], render_image(World(load_scene(doc)), TILE))
+    plain = submit(env, tmp_path, feature_scene(16, 16), "plain")
+    wait_done(base, token, plain)
+    refused = jobs(env, "finish", plain)
+    assert refused.returncode == 1 and "409" in refused.stderr
+    slow = feature_scene(128, 96)  # threshold 0: every pixel to 256 spp, 8 passes
+    slow["image"]["adaptive"] = {"min_spp": 4, "max_spp": 256, "threshold": 0.0}
+    path.write_text(json.dumps(slow))
+    res = subprocess.run([*RAYFARM, "submit", str(path), "--progressive", "--tile-size",
+                          str(TILE)], env=env, capture_output=True, text=True,
+                         timeout=60)  # fmt: skip
+    job = res.stdout.split()[1]
+    deadline = time.monotonic() + 60
+    while api_job(base, token, job)["pass"] < 1:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    finished = jobs(env, "finish", job)
+    assert finished.returncode == 0, finished.stderr
+    rec = wait_done(base, token, job)
+    assert 1 <= rec["pass"] < rec["passes"] == 8 and rec["finishing"]
+    listed = jobs(env)
+    assert f"{rec['pass']}/8" in listed.stdout
