@@ -2,7 +2,8 @@
 
 One run, on a local farm (bench/local_farm.py: a private Redis, the API, N worker processes), the
 seeds workload (bench/seeds_scene.py) with adaptive sampling up to 64 spp, submitted twice in
-turn: with progressive=true and without. Per run: the job's seconds from submission to done, and
+turn (after a warm-up job, alternating which goes first): with progressive=true and without.
+Per run: the job's seconds from submission to done, and
 for the progressive one the seconds to the end of each pass (the job's `pass` events) — the
 whole frame is seen when pass 1 ends (issue 15's target: within 1/8 of the job's total time) —
 and whether the two images are bit-identical (they must be).
@@ -72,9 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     runs = []
     with tempfile.TemporaryDirectory(prefix="rayfarm-prog-") as tmp:
         with local_farm(Path(tmp), args.workers) as (srv, base, auth):
+            # a warm-up job: every worker's World of the scene built before anything is timed
+            run_job(base, auth, srv, doc, False, Path(tmp) / "warm.exr")
             for k in range(args.rounds):
                 pair = {}
-                for progressive in (True, False):
+                for progressive in (True, False) if k % 2 == 0 else (False, True):
                     res = run_job(base, auth, srv, doc, progressive,
                                   Path(tmp) / f"{k}-{progressive}.exr")  # fmt: skip
                     res["load"] = os.getloadavg()[0]

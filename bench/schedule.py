@@ -92,7 +92,9 @@ def one_run(doc: dict, tile: int, workers: int, probe: bool, data: Path) -> dict
         detail = httpx.get(f"{base}/jobs/{job}/tiles", params={"detail": "true"}, headers=auth,
                            timeout=30).json()  # fmt: skip
         seconds = [t["seconds"] for t in detail["tiles"]]
-        ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
+        q = Queue(srv.client())
+        ev = q.events(job, "0-0", block_ms=10)
+        tiles_from = q.job(job)["pass_started_at"]  # the probe's end (0: no probe)
         last = max(int(i.split("-")[0]) / 1000 for i, f in ev if f.get("type") == "tile")
     started = iso(rec["started_at"])
     makespan = last - started
@@ -100,7 +102,10 @@ def one_run(doc: dict, tile: int, workers: int, probe: bool, data: Path) -> dict
     out = {"probe": probe, "status": rec["status"], "tiles": len(seconds),
            "makespan_s": makespan, "ideal_s": ideal, "ratio": makespan / ideal,
            "tile_s_min": min(seconds), "tile_s_max": max(seconds),
-           "job_s": iso(rec["finished_at"]) - iso(rec["created_at"])}  # fmt: skip
+           "job_s": iso(rec["finished_at"]) - iso(rec["created_at"]),
+           "probe_s": tiles_from - started if tiles_from else 0.0,
+           "first_tile_s": min(int(i.split("-")[0]) / 1000 for i, f in ev
+                               if f.get("type") == "tile") - started}  # fmt: skip
     for p in (0.25, 0.5):
         t, _, eta, done = next((x for x in polls if x[1] >= p and x[2] is not None), polls[-1])
         left = last - t

@@ -152,6 +152,12 @@ class _Owners:
         return [(i, f) for i, f in events if self.known.get(f.get("job", "")) == self.owner]
 
 
+def _public(events: list) -> list:
+    """The farm's events a client sees: not the workers' wake-ups (`tiles`: a job's tiles were
+    queued after it was created, by its cost probe or its next pass)."""
+    return [(i, f) for i, f in events if f.get("type") != "tiles"]
+
+
 async def farm_events(
     queue: Queue,
     broker: StreamBroker,
@@ -173,7 +179,7 @@ async def farm_events(
             )
             if events:
                 last = events[-1][0]
-            for event_id, fields in await owners.shown(events):
+            for event_id, fields in await owners.shown(_public(events)):
                 yield format_event(event_id, fields)[1]
             if events:
                 continue
@@ -181,7 +187,7 @@ async def farm_events(
             async for event_id, fields in _live(sub, last, keepalive_s):
                 quiet = False
                 last = event_id
-                for shown in await owners.shown([(event_id, fields)]):
+                for shown in await owners.shown(_public([(event_id, fields)])):
                     yield format_event(*shown)[1]
             if sub.closed:
                 return

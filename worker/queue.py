@@ -250,12 +250,12 @@ class Queue(FarmReads, Schedule):
         }  # fmt: skip
         self.r.xgroup_create(k_tiles(job), GROUP, id="0", mkstream=True)
         if probe:
-            self._queue_tiles(keys=[k_tiles(job), k_job(job)], args=[
+            self._queue_tiles(keys=[k_tiles(job), k_job(job), K_EVENTS], args=[
                 job, 1, scene_hash, width, height, tile_size, 0, 0, 0, str(PROBE)])  # fmt: skip
         for a in range(0, 0 if probe else len(rects), CREATE_BATCH):
             tiles = ",".join(map(str, range(a, min(a + CREATE_BATCH, len(rects)))))
             args = [job, 1, scene_hash, width, height, tile_size, 1, int(passes > 0), 0, tiles]
-            self._queue_tiles(keys=[k_tiles(job), k_job(job)], args=args)
+            self._queue_tiles(keys=[k_tiles(job), k_job(job), K_EVENTS], args=args)
         p = self.r.pipeline(transaction=True)
         p.hset(k_job(job), mapping=record)
         p.zadd(K_JOBS, {job: int(created * 1000)})

@@ -15,6 +15,8 @@ tile a worker gets next and when a progressive job's next pass starts.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .keys import (
@@ -61,7 +63,7 @@ class Schedule:
         for a in range(0, len(tiles), QUEUE_BATCH):
             batch = ",".join(map(str, tiles[a : a + QUEUE_BATCH]))
             args = [job, rev, scene, width, height, size, pass_no, prog, 1, batch]
-            n += int(self._queue_tiles(keys=[k_tiles(job), k_job(job)], args=args))
+            n += int(self._queue_tiles(keys=[k_tiles(job), k_job(job), K_EVENTS], args=args))
         return n
 
     def tile_size(self, tile) -> int:
@@ -82,7 +84,7 @@ class Schedule:
         order = by_cost(dict(enumerate(map(float, costs))))
         if not self.queue_in_order(job, tile.rev, 1, order):
             return False
-        args = [job, tile.entry, consumer, tile.rev, repr(float(sum(costs)))]
+        args = [job, tile.entry, consumer, tile.rev, repr(float(sum(costs))), repr(time.time())]
         return bool(self._probe(keys=[k_job(job), k_tiles(job)], args=args))
 
     def start_next_pass(self, job: str, after: int, now: float) -> int:

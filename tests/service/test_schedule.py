@@ -71,6 +71,7 @@ def test_the_probe_queues_the_tiles_most_expensive_first(api, redis_server, star
     assert costs.max() > 2 * costs.min()  # the scene's costs vary (else the order proves nothing)
     rec = queue.job(job)
     assert rec["probe"] == "done" and rec["cost_total"] == pytest.approx(costs.sum())
+    assert rec["pass_started_at"] >= rec["started_at"]  # the ETA's clock starts after the probe
     start_worker(name="w1")
     done = wait_status(api, job)
     assert done["progress"] == 1.0

@@ -33,6 +33,4 @@ redis.call('SREM', assemble, job)
 if status ~= 'paused' then
   redis.call('ZADD', active, tonumber(redis.call('HGET', job_key, 'priority')), job)
 end
-redis.call('XADD', farm_events, 'MAXLEN', '~', EVENTS_MAXLEN, '*', 'type', 'pass', 'job', job,
-           'pass', tonumber(after) + 1)
 return left

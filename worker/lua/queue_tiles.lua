@@ -4,8 +4,9 @@
 -- row-major, ceil(width / size) columns, clipped at the right and bottom edges. `pass` is the
 -- pass the tasks render (1 for a job that is not progressive; `prog` 1 for one that is). With `check` = 1 the job must be
 -- live at revision `rev` (a probe or a pass queueing after the job was created: a cancelled
--- job's stream must not come back). Returns the number queued.
-local tiles, job_key = KEYS[1], KEYS[2]
+-- job's stream must not come back), and idle workers are woken (an event on rf:events).
+-- Returns the number queued.
+local tiles, job_key, farm_events = KEYS[1], KEYS[2], KEYS[3]
 local job, rev, scene, width, height, size, pass, prog, check, list = unpack(ARGS)
 if check == '1' then
   if not is_live(redis.call('HGET', job_key, 'status'))
@@ -26,5 +27,9 @@ for s in string.gmatch(list, '[^,]+') do
   redis.call('XADD', tiles, '*', 'job', job, 'rev', rev, 'tile', t, 'x0', x0, 'y0', y0,
              'x1', x1, 'y1', y1, 'scene', scene, 'pass', pass, 'prog', prog)
   n = n + 1
+end
+if check == '1' and n > 0 then  -- idle workers wait on the farm's events: these wake them
+  redis.call('XADD', farm_events, 'MAXLEN', '~', EVENTS_MAXLEN, '*', 'type', 'tiles', 'job', job,
+             'pass', pass, 'tiles', n)
 end
 return n
