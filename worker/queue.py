@@ -71,6 +71,9 @@ RECONCILE_BATCH = 5_000  # the most stream entries + tile indices one reconcile 
 SCAN_COUNT = 1_000  # HSCAN/SSCAN's COUNT: per-job reads in bounded steps
 CREATE_BATCH = 10_000  # tiles queued per round trip by create_job
 SCENE_GRACE_MS = 60_000  # a scene no job uses expires this long after (a submit may reuse it)
+# a Queue's connection pool: redis-py 8 caps one at 100 by default, and `rayfarm worker --procs
+# N` shares its pool among N workers that hold up to 2 each (the idle wait blocks one)
+MAX_CONNECTIONS = 10_000
 TILE_SECONDS_BUCKETS = (0.01, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0)
 # a done job's seconds from submission to done (rf:stats job_s:<le>, finish.lua)
 JOB_SECONDS_BUCKETS = (1.0, 5.0, 10.0, 30.0, 60.0, 300.0, 600.0, 1800.0, 3600.0, 7200.0, 21600.0)
@@ -177,7 +180,7 @@ class Queue(FarmReads):
         cut, a worker must notice (and retry) instead of blocking until TCP gives up."""
         return cls(redis.Redis.from_url(
             url, health_check_interval=30, socket_timeout=socket_timeout,
-            socket_connect_timeout=5, socket_keepalive=True,
+            socket_connect_timeout=5, socket_keepalive=True, max_connections=MAX_CONNECTIONS,
         ))  # fmt: skip
 
     # -- jobs -----------------------------------------------------------------------------------
