@@ -78,6 +78,14 @@ bench-spd: $(STAMP)
 bench-scale: $(STAMP)
 	$(BIN)/python bench/scale.py
 
+# The farm past two cores, on paper (issue 15): 100, 300 and 1000 simulated workers (the real
+# worker loop, tiles "rendered" as sleeps drawn from bench/data/seeds_tile_seconds.json) drive one
+# private redis-server; Redis CPU and commands per tile, makespan against the ideal, and how many
+# workers one Redis serves (bench/farm_sim.py; docs/benchmarks.md, docs/deploy.md). ~5 minutes.
+.PHONY: bench-sim
+bench-sim: $(STAMP)
+	$(BIN)/python bench/farm_sim.py --json bench/results/farm_sim.json
+
 # Many jobs through a real farm, all deleted: Redis must return to its baseline (bench/soak.py).
 .PHONY: soak
 soak: $(STAMP)

@@ -35,8 +35,22 @@ def _consume(url: str, name: str, pixel_bytes: int, out) -> None:
     out.put((n, time.perf_counter() - t0))
 
 
-def commandstats(r) -> dict[str, int]:
-    return {k: int(v["calls"]) for k, v in r.info("commandstats").items()}
+def commandstats(r, field: str = "calls") -> dict[str, int]:
+    """Calls (or `usec`, the microseconds spent executing them) per command so far, from INFO
+    commandstats: cmdstat_<name> -> number."""
+    return {k: int(v[field]) for k, v in r.info("commandstats").items()}
+
+
+def redis_cpu_s(r) -> float:
+    """Redis's own CPU seconds so far, user + system, of its main process (INFO cpu)."""
+    cpu = r.info("cpu")
+    return float(cpu["used_cpu_sys"]) + float(cpu["used_cpu_user"])
+
+
+def calls_between(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
+    """The commands called between two commandstats() readings (INFO itself left out)."""
+    calls = {k.removeprefix("cmdstat_"): after[k] - before.get(k, 0) for k in after}
+    return {k: v for k, v in calls.items() if v and k != "info"}
 
 
 def run(tiles: int, workers: int, pixel_bytes: int) -> dict:
@@ -45,7 +59,7 @@ def run(tiles: int, workers: int, pixel_bytes: int) -> dict:
         q.put_scene("bench", "{}", {})
         q.create_job("bench", tiles, 1, 1)  # tiles 1x1 pixel: the work is all coordination
         r = srv.client()
-        before, cpu0 = commandstats(r), r.info("cpu")
+        before, cpu0 = commandstats(r), redis_cpu_s(r)
         out = mp.Queue()
         procs = [mp.Process(target=_consume, args=(srv.url, f"w{i}", pixel_bytes, out))
                  for i in range(workers)]  # fmt: skip
@@ -56,10 +70,8 @@ def run(tiles: int, workers: int, pixel_bytes: int) -> dict:
         wall = time.perf_counter() - t0
         for p in procs:
             p.join()
-        after, cpu1 = commandstats(r), r.info("cpu")
-        calls = {k: after.get(k, 0) - before.get(k, 0) for k in after}
-        calls = {k: v for k, v in calls.items() if v and k not in ("cmdstat_info",)}
-        redis_cpu = sum(cpu1[k] - cpu0[k] for k in ("used_cpu_sys", "used_cpu_user"))
+        calls = calls_between(before, commandstats(r))
+        redis_cpu = redis_cpu_s(r) - cpu0
         done = sum(n for n, _ in results)
         per_worker_s = max(s for _, s in results)
         assert done == tiles, (done, tiles)
@@ -70,9 +82,7 @@ def run(tiles: int, workers: int, pixel_bytes: int) -> dict:
             "tiles_per_s": tiles / wall,
             "coordination_ms_per_tile": 1000.0 * per_worker_s * workers / tiles,
             "redis_calls_per_tile": sum(calls.values()) / tiles,
-            "redis_calls": {
-                k.removeprefix("cmdstat_"): round(v / tiles, 2) for k, v in sorted(calls.items())
-            },  # fmt: skip
+            "redis_calls": {k: round(v / tiles, 2) for k, v in sorted(calls.items())},
             "redis_cpu_ms_per_tile": 1000.0 * redis_cpu / tiles,
             "max_tiles_per_s_one_redis": tiles / redis_cpu if redis_cpu else float("inf"),
         }
