@@ -32,10 +32,14 @@ from worker.keys import (
     K_WORKERS,
     k_alive,
     k_blocked,
+    k_cost,
     k_done,
     k_events,
     k_job,
     k_pixels,
+    k_settled,
+    k_spp,
+    k_state,
     k_tile_log,
     k_tiles,
     k_worker,
@@ -214,9 +218,12 @@ class AsyncSimWorker:
         bucket = next((str(b) for b in TILE_SECONDS_BUCKETS if seconds <= b), "+Inf")
         keys = [k_job(tile.job), k_done(tile.job), k_pixels(tile.job), k_tiles(tile.job),
                 k_events(tile.job), K_EVENTS, K_STATS, K_ASSEMBLE, K_ACTIVE, K_WAKE,
-                k_tile_log(tile.job)]  # fmt: skip
+                k_tile_log(tile.job), k_state(tile.job), k_spp(tile.job), k_settled(tile.job),
+                k_cost(tile.job)]  # fmt: skip
+        # pass 1 of a plain job: no progressive state, samples per pixel or next cost
         args = [tile.job, tile.rev, tile.tile, tile.entry, self.id, self.payload, 0,
-                repr(float(seconds)), json.dumps(tile.rect), repr(time.time()), bucket]  # fmt: skip
+                repr(float(seconds)), json.dumps(tile.rect), repr(time.time()), bucket, 1, "",
+                "", "0.0"]  # fmt: skip
         outcome = _s(await c.script("commit", keys, args))
         self.current = None
         self.commit_s.append(time.perf_counter() - t)
