@@ -6,7 +6,9 @@ BIN := $(VENV)/bin
 # A dev install satisfies run too; a run-only install does not satisfy test.
 RUN_STAMP := $(VENV)/.installed-run
 STAMP := $(VENV)/.installed-dev
-DEPS := pyproject.toml setup.py tracer/native/kernel.c tracer/native/embree4.h tracer/native/scan.c
+DEPS := pyproject.toml setup.py tracer/native/kernel.c tracer/native/embree4.h tracer/native/scan.c \
+	tracer/native/trace.c tracer/native/camera.c tracer/native/shade.c tracer/native/kernel.h \
+	tracer/native/trace.h
 OUT ?= out
 
 .PHONY: run test lint browser bench clean fuzz

@@ -6,10 +6,12 @@ the C compiler itself, with the exact flags below (not Python's own CFLAGS: -ffp
 what keeps the images bit-identical to the float64 reference), and linked without libembree4:
 its rtc* symbols stay undefined, and tracer/native loads the libembree4 of the embreex wheel with
 RTLD_GLOBAL before it, so the build needs neither embreex nor Embree's headers (kernel.c declares
-the part of Embree 4's C API it calls, in embree4.h). A second, generated unit records the
-sources' SHA-256 (kernel.c and embree4.h), so that a source tree whose kernel changed after the
-build says so instead of running stale code. tracer/native/scan.c (the NFF reader's tokenizer,
-no Embree) becomes _scan.so the same way, its SHA-256 recorded as rf_scan_sha256.
+the part of Embree 4's C API it calls, in embree4.h); trace.c, camera.c and shade.c (the depth
+loop, the camera's rays, the fused shading) are compiled into the same library. A generated
+unit records the sources' SHA-256 (the units, then embree4.h, kernel.h and trace.h), so that a
+source tree whose kernel changed after the build says so instead of running stale code.
+tracer/native/scan.c (the NFF reader's tokenizer, no Embree) becomes _scan.so the same way, its
+SHA-256 recorded as rf_scan_sha256.
 
 The compiler is $CC, else cc, else gcc; with none, the install fails with the command that fixes
 it. Everything else about the project is in pyproject.toml.
@@ -32,7 +34,10 @@ from setuptools.command.build_ext import build_ext
 from setuptools.errors import CompileError, PlatformError
 
 KERNEL = "tracer/native/kernel.c"
-HEADER = "tracer/native/embree4.h"  # kernel.c's declarations of Embree's API (#include)
+HEADER = "tracer/native/embree4.h"  # kernel.h's declarations of Embree's API (#include)
+# the kernel's other units and headers (tracer/native/__init__.py's MORE_SOURCES, MORE_HEADERS)
+MORE_SOURCES = ["tracer/native/trace.c", "tracer/native/camera.c", "tracer/native/shade.c"]
+MORE_HEADERS = ["tracer/native/kernel.h", "tracer/native/trace.h"]
 SCANNER = "tracer/native/scan.c"
 # -ffp-contract=off: no fused multiply-adds, so the float64 tests round exactly as numpy's
 CFLAGS = ["-O2", "-std=c11", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno"]
@@ -76,17 +81,18 @@ class BuildKernel(build_ext):
                 f"not {sys.platform}"
             )
         source = Path(ext.sources[0])
+        sources = [Path(p) for p in ext.sources]
         kernel = ext.name.endswith("_kernel")
-        # the kernel's sources' SHA-256 (kernel.c, then embree4.h: tracer/native.source_digest())
-        extra = Path(HEADER).read_bytes() if kernel else b""
-        digest = hashlib.sha256(source.read_bytes() + extra).hexdigest()
+        # the sources' SHA-256: the units, then the headers (tracer/native.source_digest())
+        files = sources + [Path(p) for p in ext.depends] if kernel else [source]
+        digest = hashlib.sha256(b"".join(p.read_bytes() for p in files)).hexdigest()
         symbol = "rf_kernel_sha256" if kernel else "rf_scan_sha256"
         stamp = Path(self.build_temp) / f"{symbol}.c"
         stamp.parent.mkdir(parents=True, exist_ok=True)
         stamp.write_text(f'const char {symbol}[] = "{digest}";\n')
         out = Path(self.get_ext_fullpath(ext.name))
         out.parent.mkdir(parents=True, exist_ok=True)
-        cmd = [*compiler(), *CFLAGS, str(source), str(stamp), "-o", str(out), "-lm"]
+        cmd = [*compiler(), *CFLAGS, *map(str, sources), str(stamp), "-o", str(out), "-lm"]
         print(" ".join(cmd))
         try:
             res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -109,7 +115,11 @@ atexit.register(shutil.rmtree, BUILD_BASE, ignore_errors=True)
 
 setup(
     ext_modules=[
-        Extension("tracer.native._kernel", sources=[KERNEL], depends=[HEADER]),
+        Extension(
+            "tracer.native._kernel",
+            sources=[KERNEL, *MORE_SOURCES],
+            depends=[HEADER, *MORE_HEADERS],
+        ),
         Extension("tracer.native._scan", sources=[SCANNER]),
     ],
     cmdclass={"build_ext": BuildKernel},

@@ -35,7 +35,7 @@ import numpy as np
 
 from .sampling import BATCH_SAMPLES, progressive_offsets
 from .tiles import Rect
-from .whitted import trace
+from .whitted import trace_camera
 from .world import World
 
 
@@ -68,10 +68,7 @@ def sample_sums(
         check_stop(should_stop)
         r, c = rows[a : a + step], cols[a : a + step]
         sx, sy = progressive_offsets(world.seed, r, c, first, count)
-        dirs = world.camera.directions(np.repeat(r, count), np.repeat(c, count), sx.ravel(),
-                                       sy.ravel())  # fmt: skip
-        orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
-        rgb = trace(world, orig, dirs, stats).reshape(len(r), count, 3)
+        rgb = trace_camera(world, r, c, sx, sy, stats).reshape(len(r), count, 3)
         acc = rgb[:, 0].copy()
         acc2 = rgb[:, 0] * rgb[:, 0]
         for j in range(1, count):  # a fixed order of additions per pixel

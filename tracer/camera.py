@@ -32,6 +32,11 @@ class Camera:
         half_h = math.tan(math.radians(fov_y_deg) / 2.0)
         return cls(eye, u, v, n, half_h * width / height, half_h, width, height)
 
+    def as_array(self) -> np.ndarray:
+        """(16,) float64: eye, u, v, n, half_w, half_h, width, height (the kernel's camera)."""
+        return np.concatenate([self.eye, self.u, self.v, self.n,
+                               [self.half_w, self.half_h, self.width, self.height]])  # fmt: skip
+
     def directions(self, rows: np.ndarray, cols: np.ndarray, sx: np.ndarray, sy: np.ndarray):
         """Unit directions (k, 3) for samples at offsets (sx, sy) in pixels (rows, cols)."""
         a = -self.half_w + 2.0 * self.half_w * (cols + sx) / self.width

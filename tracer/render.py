@@ -9,7 +9,7 @@ import numpy as np
 from .adaptive import RenderStopped, check_stop, render_tile_adaptive
 from .sampling import BATCH_SAMPLES, pixel_offsets
 from .tiles import Rect, as_rect, tile_grid
-from .whitted import new_stats, trace
+from .whitted import new_stats, trace_camera
 from .world import World
 
 __all__ = ["RenderStopped", "render_image", "render_tile"]
@@ -48,9 +48,7 @@ def render_tile(
         check_stop(should_stop)
         r, c = rows[a : a + step], cols[a : a + step]
         sx, sy = pixel_offsets(world.seed, spp, r, c)
-        dirs = world.camera.directions(np.repeat(r, spp), np.repeat(c, spp), sx.ravel(), sy.ravel())
-        orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
-        rgb = trace(world, orig, dirs, stats).reshape(len(r), spp, 3)
+        rgb = trace_camera(world, r, c, sx, sy, stats).reshape(len(r), spp, 3)
         acc = rgb[:, 0].copy()
         for k in range(1, spp):  # a fixed order of additions per pixel
             acc += rgb[:, k]

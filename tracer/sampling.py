@@ -12,6 +12,8 @@ import math
 
 import numpy as np
 
+from .native import trace as native_trace
+
 # samples traced together: each pass's fixed cost is shared; it bounds memory and never changes
 # the result
 BATCH_SAMPLES = 16_384
@@ -47,7 +49,16 @@ def strata(spp: int) -> tuple[int, int]:
 
 
 def pixel_offsets(seed: int, spp: int, rows: np.ndarray, cols: np.ndarray):
-    """Sample offsets (sx, sy) in [0, 1)², shape (npix, spp) each, for pixels (rows, cols)."""
+    """Sample offsets (sx, sy) in [0, 1)², shape (npix, spp) each, for pixels (rows, cols):
+    pixel_offsets_arrays computed in the kernel (tracer/native/camera.c), bit for bit."""
+    if spp == 1:
+        half = np.full((rows.size, 1), 0.5)
+        return half, half.copy()
+    return native_trace.pixel_offsets(seed, spp, *strata(spp), rows, cols)
+
+
+def pixel_offsets_arrays(seed: int, spp: int, rows: np.ndarray, cols: np.ndarray):
+    """pixel_offsets as numpy passes (the reference the kernel's is tested against)."""
     if spp == 1:
         half = np.full((rows.size, 1), 0.5)
         return half, half.copy()
@@ -115,6 +126,13 @@ def sobol_2d(index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def progressive_offsets(
+    seed: int, rows: np.ndarray, cols: np.ndarray, first: int, count: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """progressive_offsets_arrays computed in the kernel (tracer/native/camera.c), bit for bit."""
+    return native_trace.progressive_offsets(seed, rows, cols, first, count)
+
+
+def progressive_offsets_arrays(
     seed: int, rows: np.ndarray, cols: np.ndarray, first: int, count: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Offsets (sx, sy) in [0, 1)², shape (npix, count) each, of samples first .. first+count−1

@@ -42,6 +42,11 @@ def local(
     as local_arrays."""
     if world.hits.record is not None:
         return local_arrays(world, s, n, d, color, stats)
+    return world.hits.shade(shading_table(world), s, n, d, color, stats)
+
+
+def shading_table(world: World) -> ShadingTable:
+    """The kernel's shading table of the world (built once per World)."""
     table = _tables.get(world)
     if table is None:
         m = world.materials
@@ -49,7 +54,7 @@ def local(
             m.ka, m.kd, m.ks, m.shininess, world.ambient, world.light_pos, world.light_color,
             1.0 - SHADOW_BIAS,
         )  # fmt: skip
-    return world.hits.shade(table, s, n, d, color, stats)
+    return table
 
 
 def local_arrays(

@@ -14,15 +14,20 @@ and the trace is exactly the unbounded-by-weight one.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from . import shading
+from .native.trace import TraceTable
 from .spawn import spawn
 from .surfaces import surfaces
 from .vec import dot, normalize, take
 from .world import World
 
 RAY_KINDS = ("eye", "shadow", "reflected", "refracted")
+_trace_tables: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # World → TraceTable
+_camera_arrays: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # World → its camera
 
 
 def new_stats() -> dict:
@@ -42,10 +47,70 @@ def trace(
 
     `stats` gets the rays traced added (eye = n; shadow, reflected, refracted: see shading.local
     and below; a kt ray that total internal reflection turns back counts as refracted).
-    `min_weight` overrides the scene's ``image.min_weight`` (adaptive depth, module docstring)."""
+    `min_weight` overrides the scene's ``image.min_weight`` (adaptive depth, module docstring).
+    The depth loop runs in the compiled kernel (tracer/native/trace.c), bit for bit
+    trace_arrays, except while the hits stage records its rays (bench/floor.py): then as
+    trace_arrays itself."""
     if min_weight is None:
         min_weight = float(world.scene.image.min_weight)
+    if world.hits.record is not None:
+        return trace_arrays(world, o, d, stats, min_weight)
+    return world.hits.trace(shading.shading_table(world), trace_table(world), o, d, min_weight,
+                            stats)  # fmt: skip
 
+
+def trace_camera(
+    world: World,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    stats: dict,
+    min_weight: float | None = None,
+) -> np.ndarray:
+    """Radiance (k·spp, 3) float64 of the camera's rays through offsets (sx, sy) (k, spp) in
+    pixels (rows, cols) (k,), pixel by pixel: trace() of world.camera.directions from its eye,
+    the rays made in the kernel (tracer/native/camera.c) unless the hits stage records."""
+    if min_weight is None:
+        min_weight = float(world.scene.image.min_weight)
+    if world.hits.record is not None:
+        spp = sx.shape[1]
+        dirs = world.camera.directions(np.repeat(rows, spp), np.repeat(cols, spp), sx.ravel(),
+                                       sy.ravel())  # fmt: skip
+        orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
+        return trace_arrays(world, orig, dirs, stats, min_weight)
+    return world.hits.trace_camera(shading.shading_table(world), trace_table(world),
+                                   _cameras(world), rows, cols, sx, sy, min_weight,
+                                   stats)  # fmt: skip
+
+
+def _cameras(world: World) -> np.ndarray:
+    cam = _camera_arrays.get(world)
+    if cam is None:
+        cam = _camera_arrays[world] = world.camera.as_array()
+    return cam
+
+
+def trace_table(world: World) -> TraceTable:
+    """The kernel's depth-loop table of the world (built once per World)."""
+    table = _trace_tables.get(world)
+    if table is None:
+        m, p = world.materials, world.prims
+        table = _trace_tables[world] = TraceTable(
+            color=m.color, kr=m.kr, kt=m.kt, ior=m.ior, checker=m.checker,
+            checker_color=m.checker_color, checker_size=m.checker_size,
+            plane_mat=p.plane_mat, tri_mat=p.tri_mat, sph_mat=p.sph_mat, cone_mat=p.cone_mat,
+            poly_mat=p.poly_mat, tri_vn=p.tri_vn, background=world.background,
+            centre=np.broadcast_to(world.centre, 3), scale=world.scale,
+            max_depth=world.max_depth,
+        )  # fmt: skip
+    return table
+
+
+def trace_arrays(world: World, o: np.ndarray, d: np.ndarray, stats: dict,
+                 min_weight: float) -> np.ndarray:  # fmt: skip
+    """trace() as numpy passes over the arrays, generation by generation: the reference the
+    kernel's depth loop is tested against, and what runs while the hits stage records."""
     n = len(o)
     out = np.zeros((n, 3))
     sample = np.arange(n)  # which output row each ray adds to

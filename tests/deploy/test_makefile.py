@@ -19,6 +19,11 @@ DEPS = (
     "tracer/native/kernel.c",
     "tracer/native/embree4.h",
     "tracer/native/scan.c",
+    "tracer/native/trace.c",
+    "tracer/native/camera.c",
+    "tracer/native/shade.c",
+    "tracer/native/kernel.h",
+    "tracer/native/trace.h",
 )  # the Makefile's install stamps depend on these
 
 pytestmark = pytest.mark.skipif(shutil.which("make") is None, reason="no make")

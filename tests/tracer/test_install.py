@@ -41,9 +41,12 @@ def test_installed_kernel_loads_with_embree_4():
     assert lib.rf_closest.restype is ctypes.c_int64 and len(lib.rf_closest.argtypes) == 11
     v = f"{version // 10000}.{version // 100 % 100}.{version % 100}"
     assert native.describe() == f"native kernel _kernel.so, Embree {v}"
-    # built from this kernel.c (the source tree's, or the copy the wheel ships beside it)
+    # built from this kernel.c, trace.c, camera.c and their headers (the source tree's, or the
+    # copies the wheel ships beside it), hashed in setup.py's order
     built = (ctypes.c_char * 65).in_dll(lib, "rf_kernel_sha256").value.decode()
-    want = native.SOURCE.read_bytes() + native.HEADER.read_bytes()
+    names = ["kernel.c", "trace.c", "camera.c", "shade.c", "embree4.h", "kernel.h", "trace.h"]
+    assert [p.name for p in native.kernel_files()] == names
+    want = b"".join((native.SOURCE.parent / name).read_bytes() for name in names)
     assert built == native.source_digest() == hashlib.sha256(want).hexdigest()
 
 
@@ -93,15 +96,26 @@ def test_kernel_built_from_another_source_is_an_error(monkeypatch, tmp_path):
         native.load()
 
 
+@pytest.mark.parametrize("name", ["trace.c", "camera.c", "shade.c", "kernel.h", "trace.h"])
+def test_kernel_built_from_another_unit_or_header_is_an_error(monkeypatch, tmp_path, name):
+    """The same for the kernel's other units and headers."""
+    changed = tmp_path / name
+    changed.write_bytes((native.SOURCE.parent / name).read_bytes() + b"\n/* edited */\n")
+    group = "MORE_SOURCES" if name.endswith(".c") else "MORE_HEADERS"
+    files = tuple(changed if p.name == name else p for p in getattr(native, group))
+    _fresh(monkeypatch, **{group: files})
+    with pytest.raises(RuntimeError, match=r"built from another kernel\.c: reinstall"):
+        native.load()
+
+
 def _build_tree(tmp_path: Path) -> Path:
     """The files setup.py's build step reads, copied: the build writes into its source tree."""
     tree = tmp_path / "src"
     (tree / "tracer" / "native").mkdir(parents=True)
     for name in ("setup.py", "pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, tree / name)
-    shutil.copy(native.SOURCE, tree / "tracer" / "native" / "kernel.c")
-    shutil.copy(scan.SOURCE, tree / "tracer" / "native" / "scan.c")
-    shutil.copy(native.HEADER, tree / "tracer" / "native" / "embree4.h")
+    for path in (*native.kernel_files(), scan.SOURCE):
+        shutil.copy(path, tree / "tracer" / "native" / path.name)
     return tree
 
 

@@ -1,9 +1,10 @@
-"""The compiled hits stage: kernel.c, built at install into ``_kernel.so`` beside this file.
+"""The compiled hits stage: kernel.c (with trace.c, camera.c and shade.c: the depth loop, camera
+rays, fused shading), built at install into ``_kernel.so`` beside this file.
 
 `pip install .` or `pip install -e .` compiles it (setup.py: the flags, the compiler, the error
 that names the fix where there is none). The shared object is linked without libembree4: load()
 first loads the libembree4 that the embreex wheel ships (the library embreex itself uses; the
-wheel has no headers, so kernel.c declares the part of Embree 4's C API it calls) with
+wheel has no headers, so embree4.h declares the part of Embree 4's C API it calls) with
 RTLD_GLOBAL, which resolves the kernel's rtc* symbols, then the kernel. There is no other hits
 stage: a missing or unloadable kernel is a RuntimeError naming the fix.
 """
@@ -16,7 +17,10 @@ import threading
 from pathlib import Path
 
 SOURCE = Path(__file__).with_name("kernel.c")
-HEADER = Path(__file__).with_name("embree4.h")  # kernel.c's #include
+HEADER = Path(__file__).with_name("embree4.h")  # kernel.h's #include
+# the kernel's other units and headers, in setup.py's order (its sources, then its depends)
+MORE_SOURCES = tuple(Path(__file__).with_name(n) for n in ("trace.c", "camera.c", "shade.c"))
+MORE_HEADERS = tuple(Path(__file__).with_name(n) for n in ("kernel.h", "trace.h"))
 LIBRARY = Path(__file__).with_name("_kernel.so")
 REBUILD = "reinstall rayfarm with a C compiler present (pip install -e . in a source tree, or make)"
 
@@ -49,6 +53,16 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.rf_occluded.restype = i64
     lib.rf_local.argtypes = [vp, vp, i64, vp, vp, vp, vp, vp, vp, vp, vp, vp, vp]
     lib.rf_local.restype = i64
+    lib.rf_trace.argtypes = [vp, vp, vp, i64, vp, vp, ctypes.c_double, vp, vp]
+    lib.rf_trace.restype = i64
+    lib.rf_trace_camera.argtypes = [vp, vp, vp, vp, i64, i64, vp, vp, vp, vp, ctypes.c_double,
+                                    vp, vp]  # fmt: skip
+    lib.rf_trace_camera.restype = i64
+    u32 = ctypes.c_uint32
+    lib.rf_pixel_offsets.argtypes = [u32, i64, i64, i64, i64, vp, vp, vp, vp]
+    lib.rf_pixel_offsets.restype = None
+    lib.rf_progressive_offsets.argtypes = [u32, i64, i64, i64, vp, vp, vp, vp]
+    lib.rf_progressive_offsets.restype = None
     lib.rf_embree_version.argtypes = []
     lib.rf_embree_version.restype = i64
     version = lib.rf_embree_version()
@@ -57,15 +71,20 @@ def _declare(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
+def kernel_files() -> tuple[Path, ...]:
+    """The kernel's sources then its headers, in the order setup.py compiles and hashes them."""
+    return (SOURCE, *MORE_SOURCES, HEADER, *MORE_HEADERS)
+
+
 def source_digest() -> str:
-    """SHA-256 of the kernel's sources, kernel.c then embree4.h (setup.py records the same)."""
-    return hashlib.sha256(SOURCE.read_bytes() + HEADER.read_bytes()).hexdigest()
+    """SHA-256 of the kernel's files, kernel_files() in order (setup.py records the same)."""
+    return hashlib.sha256(b"".join(p.read_bytes() for p in kernel_files())).hexdigest()
 
 
 def _check_fresh(lib: ctypes.CDLL) -> None:
     """Where kernel.c sits beside the library (a source tree, or the copy a wheel ships), the
     library must have been built from it."""
-    if not (SOURCE.exists() and HEADER.exists()):
+    if not all(p.exists() for p in kernel_files()):
         return
     try:
         built = (ctypes.c_char * 65).in_dll(lib, "rf_kernel_sha256").value.decode()

@@ -39,6 +39,26 @@ typedef struct {
     RTCHit hit;
 } RTCRayHit;
 
+/* Packets of 8 rays (rtcIntersect8, rtcOccluded8): the same fields as structs of arrays */
+typedef struct {
+    float org_x[8], org_y[8], org_z[8], tnear[8];
+    float dir_x[8], dir_y[8], dir_z[8], time[8];
+    float tfar[8];
+    unsigned int mask[8], id[8], flags[8];
+} RTCRay8;
+
+typedef struct {
+    float Ng_x[8], Ng_y[8], Ng_z[8], u[8], v[8];
+    unsigned int primID[8], geomID[8];
+    unsigned int instID[1][8];
+    unsigned int spare[4][8]; /* instPrimID where the library has it */
+} RTCHit8;
+
+typedef struct {
+    _Alignas(32) RTCRay8 ray;
+    RTCHit8 hit;
+} RTCRayHit8;
+
 typedef struct {
     float lower_x, lower_y, lower_z, align0;
     float upper_x, upper_y, upper_z, align1;
@@ -116,5 +136,7 @@ unsigned int rtcAttachGeometry(RTCScene scene, RTCGeometry geometry);
 void rtcReleaseGeometry(RTCGeometry geometry);
 void rtcIntersect1(RTCScene scene, RTCRayHit *rayhit, RTCQueryArguments *args);
 void rtcOccluded1(RTCScene scene, RTCRay *ray, RTCQueryArguments *args);
+void rtcIntersect8(const int *valid, RTCScene scene, RTCRayHit8 *rayhit, RTCQueryArguments *args);
+void rtcOccluded8(const int *valid, RTCScene scene, RTCRay8 *ray, RTCQueryArguments *args);
 
 #endif

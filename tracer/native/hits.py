@@ -6,7 +6,8 @@ as user geometry, intersected in float64 by the operations of tracer/geometry/*.
 order; triangle hits are refined in float64 on the triangle's plane; planes (a handful of
 infinite surfaces) are tested in C before Embree. The kernel also runs local shading fused, its
 shadow rays cast from C (`NativeHits.shade`), from the tables tracer/shading.py builds with
-`shading_table`: the kernel never sees a World.
+`shading_table`, and the whole depth loop (`NativeHits.trace`, `trace_camera`: trace.c,
+camera.c) from those and tracer/native/trace.py's TraceTable: the kernel never sees a World.
 """
 
 from __future__ import annotations
@@ -186,6 +187,52 @@ class NativeHits:
         )  # fmt: skip
         self._count(shadows, tests.value, start)
         stats["shadow"] += shadows
+        return out
+
+    def trace(self, shading: ShadingTable, table, o: np.ndarray, d: np.ndarray,
+              min_weight: float, stats: dict) -> np.ndarray:  # fmt: skip
+        """tracer/whitted.py's trace_arrays in the kernel (trace.c): radiance (n, 3) of unit rays
+        o + t·d, the whole depth loop (hits, surfaces, fused shading, spawning) in one call;
+        table: a tracer/native/trace.py TraceTable. Adds the rays traced to stats."""
+        n = len(o)
+        out = np.empty((n, 3))
+        counts = np.zeros(6, np.int64)
+        o, d = _c64(o), _c64(d)
+        start = time.perf_counter()
+        rc = self._lib.rf_trace(
+            self._world, ctypes.byref(shading.struct), ctypes.byref(table.struct), n,
+            o.ctypes.data, d.ctypes.data, float(min_weight), out.ctypes.data, counts.ctypes.data,
+        )  # fmt: skip
+        return self._traced(rc, counts, start, stats, out)
+
+    def trace_camera(self, shading: ShadingTable, table, camera: np.ndarray, rows: np.ndarray,
+                     cols: np.ndarray, sx: np.ndarray, sy: np.ndarray, min_weight: float,
+                     stats: dict) -> np.ndarray:  # fmt: skip
+        """trace() of the camera's rays (camera.c): samples at offsets sx, sy (k, spp) in pixels
+        rows, cols (k,); camera: Camera.as_array(). Radiance (k·spp, 3), pixel by pixel."""
+        rows, cols = _i64(rows), _i64(cols)
+        sx, sy = _c64(sx), _c64(sy)
+        k, spp = sx.shape
+        out = np.empty((k * spp, 3))
+        counts = np.zeros(6, np.int64)
+        start = time.perf_counter()
+        rc = self._lib.rf_trace_camera(
+            self._world, ctypes.byref(shading.struct), ctypes.byref(table.struct),
+            _c64(camera).ctypes.data, k, spp, rows.ctypes.data, cols.ctypes.data,
+            sx.ctypes.data, sy.ctypes.data, float(min_weight), out.ctypes.data,
+            counts.ctypes.data,
+        )  # fmt: skip
+        return self._traced(rc, counts, start, stats, out)
+
+    def _traced(self, rc: int, counts: np.ndarray, start: float, stats: dict, out: np.ndarray):
+        if rc != 0:
+            raise MemoryError("the native kernel's depth loop ran out of memory")
+        eye, shadow, reflected, refracted, rays, tests = (int(c) for c in counts)
+        self._count(rays, tests, start)
+        stats["eye"] += eye
+        stats["shadow"] += shadow
+        stats["reflected"] += reflected
+        stats["refracted"] += refracted
         return out
 
     def _count(self, n: int, tests: int, start: float) -> None:

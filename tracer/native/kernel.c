@@ -1,7 +1,10 @@
 /* The hits stage in C: one Embree 4 scene over exact triangles and the analytic primitives as
  * Embree user geometry, queried one ray at a time (rtcIntersect1 / rtcOccluded1) for whole
- * batches handed over from numpy. setup.py builds it at install; tracer/native/__init__.py loads
- * it; tracer/native/hits.py is its Python side (tracer/hits.py's interface).
+ * batches handed over from numpy, or eight coherent rays at a time (rtcIntersect8; shade.c's
+ * rtcOccluded8) for trace.c's eye rays: the callbacks serve every lane of a packet with that
+ * lane's own Query. setup.py builds it (with trace.c, camera.c, shade.c) at install;
+ * tracer/native/__init__.py loads it; tracer/native/hits.py is its Python side (tracer/hits.py's
+ * interface).
  *
  * Exactness: the analytic primitives (spheres, open cones, non-convex polygons) are intersected
  * in float64 from the float64 ray, by the same formulas, in the same order of IEEE operations, as
@@ -13,7 +16,7 @@
  * Embree only needs the user primitives' boxes (computed and padded in Python) to be
  * conservative; nothing is stepped over. tests/hits_oracle.py is the brute-force reference.
  *
- * The declarations below are the parts of Embree 4's public C API this file uses, written out
+ * embree4.h declares the parts of Embree 4's public C API the kernel uses, written out
  * because the embreex wheel ships libembree4 without its headers. They follow Embree 4.x's
  * documented ABI (RTC_MAX_INSTANCE_LEVEL_COUNT = 1, no RTC_MIN_WIDTH); RTCHit and the ray query
  * context get room to spare so that a library built with instance arrays (instPrimID) cannot
@@ -25,68 +28,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "embree4.h" /* the part of Embree 4's C API the kernel calls */
+#include "kernel.h" /* the tables, the World, Query, Shading; embree4.h */
 
-/* ---- the scene's tables (float64, normalised space; owned by the Python side) ---------------- */
-enum { MISS = 0, PLANE = 1, TRIANGLE = 2, SPHERE = 3, CONE = 4, POLYGON = 5 };
-
-typedef struct {
-    int64_t n_plane, n_tri, n_sph, n_cone, n_poly;
-    int64_t tri_float64;                            /* triangles as float64 user geometry */
-    const double *plane_p, *plane_n;                /* (P, 3): point, unit normal */
-    const double *tri_v0, *tri_ng;                  /* (T, 3) */
-    const float *tri_vertices;                      /* (3T, 3) float32, corner by corner */
-    const double *sph_c, *sph_r;                    /* (S, 3), (S,) */
-    const double *cone_b, *cone_a, *cone_h, *cone_r0, *cone_s;
-    const double *poly_n, *poly_p;                  /* (P, 3) */
-    const int64_t *poly_axes;                       /* (P, 2) */
-    const double *ua, *va, *ub, *vb;                /* edge table */
-    const double *slab_v0, *slab_h;                 /* (P,) */
-    const int64_t *slab_n, *slab_base, *slab_start, *slab_edge;
-    const float *sph_box, *cone_box, *poly_box;     /* (k, 8): lo xyz, 0, hi xyz, 0 (padded) */
-    const float *tri_box;                           /* (T, 8): used when tri_float64 */
-    const double *tri_v1, *tri_v2;                  /* (T, 3): the other two corners */
-} Tables;
-
-typedef struct {
-    Tables t;
-    RTCDevice device;
-    RTCScene scene;
-    int error;
-} World;
-
-/* One query's state. The Embree context comes first (Embree passes its address to callbacks),
- * with room for any RTC_MAX_INSTANCE_LEVEL_COUNT = 1 layout. */
-typedef struct {
-    unsigned int embree_context[4];
-    const World *w;
-    double o[3], d[3];
-    int64_t origin; /* analytic id the ray leaves (-1: none), skipped when outward */
-    int outward;
-    double best;    /* closest: float64 t of the best hit so far; occluded: the segment's end */
-    int kind;
-    int64_t idx;
-    double u, v;
-    int64_t tests;  /* exact analytic tests run */
-} Query;
 
 /* ---- exact float64 tests: as tracer/geometry/ computes them, operation for operation --------- */
-static inline double dot3(const double *a, const double *b) {
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
-}
-
-/* (N·(pt − o)) / (N·d): where o + t·d meets the plane through pt with normal n; *denom = N·d */
-static inline double plane_param(const double *pt, const double *n, const double *o,
-                                 const double *d, double *denom) {
-    double w[3] = {pt[0] - o[0], pt[1] - o[1], pt[2] - o[2]};
-    *denom = dot3(d, n);
-    return dot3(w, n) / *denom;
-}
-
-static double plane_t(const Tables *T, int64_t j, const double *o, const double *d) {
-    double denom, t = plane_param(T->plane_p + 3 * j, T->plane_n + 3 * j, o, d, &denom);
-    return (denom != 0.0 && t > 0.0) ? t : INFINITY;
-}
 
 static double sphere_t(const Tables *T, int64_t i, const double *o, const double *d) {
     const double *c = T->sph_c + 3 * i;
@@ -215,40 +160,60 @@ static void box_bounds(const RTCBoundsFunctionArguments *a) {
     memcpy(a->bounds_o, b, 8 * sizeof(float));
 }
 
-static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not cut it) */
-    float f = (float)t;
-    return (double)f < t ? nextafterf(f, INFINITY) : f;
-}
-
 /* A ray leaving a primitive's outer side cannot meet it again (each analytic primitive is convex
  * seen from outside, or flat): its own test is skipped. A triangle is flat: on either side. */
 static inline int leaves(const Query *q, int kind, int64_t i) {
     return q->origin == analytic_id(&q->w->t, kind, i) && (q->outward || kind == TRIANGLE);
 }
 
+/* Lane l of Embree's N-wide rays and hits (RTCRayN, RTCHitN, RTCRayHitN: structs of arrays of
+ * N 4-byte fields; an RTCRay or RTCRayHit is the N = 1 case). The query of lane l is the ray's
+ * id-th Query from the context: single rays have id 0, packet lanes their lane. */
+#define LANE_F(p, N, f, l) (((float *)(p))[(size_t)(f) * (N) + (l)])
+#define LANE_U(p, N, f, l) (((unsigned int *)(p))[(size_t)(f) * (N) + (l)])
+enum { RAY_TFAR = 8, RAY_ID = 10, RAY_FIELDS = 12, HIT_U = 3, HIT_V = 4, HIT_PRIM = 5,
+       HIT_GEOM = 6 };
+
+static inline Query *lane_query(void *context, const void *ray, unsigned int N, unsigned int l) {
+    return (Query *)context + LANE_U(ray, N, RAY_ID, l);
+}
+
+/* a user primitive's hit at t in lane l: the query's best, Embree's tfar (rounded up) and hit */
+static inline void user_hit(const RTCIntersectFunctionNArguments *a, unsigned int l, Query *q,
+                            double t, int kind, double u, double v) {
+    unsigned int N = a->N;
+    q->best = t;
+    q->kind = kind;
+    q->idx = a->primID;
+    q->u = u;
+    q->v = v;
+    LANE_F(a->rayhit, N, RAY_TFAR, l) = f32_up(t);
+    LANE_U(a->rayhit, N, RAY_FIELDS + HIT_GEOM, l) = a->geomID;
+    LANE_U(a->rayhit, N, RAY_FIELDS + HIT_PRIM, l) = a->primID;
+}
+
 #define ANALYTIC_CALLBACKS(NAME, KIND, TEST)                                                      \
     static void NAME##_intersect(const RTCIntersectFunctionNArguments *a) {                     \
-        Query *q = (Query *)a->context;                                                          \
         int64_t i = a->primID;                                                                   \
-        if (!a->valid[0] || leaves(q, KIND, i)) return;                                          \
-        q->tests++;                                                                              \
-        double t = TEST(&q->w->t, i, q->o, q->d);                                                \
-        if (beats(q, t, KIND, i)) {                                                              \
-            q->best = t;                                                                         \
-            q->kind = KIND;                                                                      \
-            q->idx = i;                                                                          \
-            q->u = q->v = 0.0;                                                                   \
-            a->rayhit->ray.tfar = f32_up(t);                                                     \
-            a->rayhit->hit.geomID = a->geomID;                                                   \
-            a->rayhit->hit.primID = a->primID;                                                   \
+        for (unsigned int l = 0; l < a->N; l++) {                                                \
+            if (!a->valid[l]) continue;                                                          \
+            Query *q = lane_query(a->context, a->rayhit, a->N, l);                               \
+            if (leaves(q, KIND, i)) continue;                                                    \
+            q->tests++;                                                                          \
+            double t = TEST(&q->w->t, i, q->o, q->d);                                            \
+            if (beats(q, t, KIND, i)) user_hit(a, l, q, t, KIND, 0.0, 0.0);                      \
         }                                                                                        \
     }                                                                                            \
     static void NAME##_occluded(const RTCOccludedFunctionNArguments *a) {                       \
-        Query *q = (Query *)a->context;                                                          \
         int64_t i = a->primID;                                                                   \
-        if (!a->valid[0] || leaves(q, KIND, i)) return;                                          \
-        q->tests++;                                                                              \
-        if (TEST(&q->w->t, i, q->o, q->d) < q->best) a->ray->tfar = -INFINITY;                   \
+        for (unsigned int l = 0; l < a->N; l++) {                                                \
+            if (!a->valid[l]) continue;                                                          \
+            Query *q = lane_query(a->context, a->ray, a->N, l);                                  \
+            if (leaves(q, KIND, i)) continue;                                                    \
+            q->tests++;                                                                          \
+            if (TEST(&q->w->t, i, q->o, q->d) < q->best)                                         \
+                LANE_F(a->ray, a->N, RAY_TFAR, l) = -INFINITY;                                   \
+        }                                                                                        \
     }
 
 ANALYTIC_CALLBACKS(sphere, SPHERE, sphere_t)
@@ -257,66 +222,71 @@ ANALYTIC_CALLBACKS(polygon, POLYGON, polygon_t)
 
 /* Float64 triangles (tri_float64): user geometry with the exact test. */
 static void tri64_intersect(const RTCIntersectFunctionNArguments *a) {
-    Query *q = (Query *)a->context;
     int64_t f = a->primID;
-    if (!a->valid[0] || leaves(q, TRIANGLE, f)) return;
-    q->tests++;
-    double u = 0.0, v = 0.0;
-    double t = triangle_t(&q->w->t, f, q->o, q->d, &u, &v);
-    if (beats(q, t, TRIANGLE, f)) {
-        q->best = t;
-        q->kind = TRIANGLE;
-        q->idx = f;
-        q->u = u;
-        q->v = v;
-        a->rayhit->ray.tfar = f32_up(t);
-        a->rayhit->hit.geomID = a->geomID;
-        a->rayhit->hit.primID = a->primID;
+    for (unsigned int l = 0; l < a->N; l++) {
+        if (!a->valid[l]) continue;
+        Query *q = lane_query(a->context, a->rayhit, a->N, l);
+        if (leaves(q, TRIANGLE, f)) continue;
+        q->tests++;
+        double u = 0.0, v = 0.0;
+        double t = triangle_t(&q->w->t, f, q->o, q->d, &u, &v);
+        if (beats(q, t, TRIANGLE, f)) user_hit(a, l, q, t, TRIANGLE, u, v);
     }
 }
 
 static void tri64_occluded(const RTCOccludedFunctionNArguments *a) {
-    Query *q = (Query *)a->context;
     int64_t f = a->primID;
-    if (!a->valid[0] || leaves(q, TRIANGLE, f)) return;
-    q->tests++;
-    double u, v;
-    if (triangle_t(&q->w->t, f, q->o, q->d, &u, &v) < q->best) a->ray->tfar = -INFINITY;
+    for (unsigned int l = 0; l < a->N; l++) {
+        if (!a->valid[l]) continue;
+        Query *q = lane_query(a->context, a->ray, a->N, l);
+        if (leaves(q, TRIANGLE, f)) continue;
+        q->tests++;
+        double u, v;
+        if (triangle_t(&q->w->t, f, q->o, q->d, &u, &v) < q->best)
+            LANE_F(a->ray, a->N, RAY_TFAR, l) = -INFINITY;
+    }
 }
 
 /* A triangle candidate of Embree's float32 test (closest queries): not the triangle the ray
  * leaves; its float64 t on the triangle's plane must beat the best so far; Embree's float32 t
  * is kept where the plane gives none. */
 static void triangle_filter(const RTCFilterFunctionNArguments *a) {
-    if (!a->valid[0]) return;
-    Query *q = (Query *)a->context;
-    const Tables *T = &q->w->t;
-    int64_t f = a->hit->primID;
-    if (leaves(q, TRIANGLE, f)) {
-        a->valid[0] = 0;
-        return;
-    }
-    double t = triangle_plane_t(T, f, q->o, q->d, (double)a->ray->tfar);
-    if (beats(q, t, TRIANGLE, f)) {
-        q->best = t;
-        q->kind = TRIANGLE;
-        q->idx = f;
-        q->u = a->hit->u;
-        q->v = a->hit->v;
-    } else {
-        a->valid[0] = 0;
+    unsigned int N = a->N;
+    for (unsigned int l = 0; l < N; l++) {
+        if (!a->valid[l]) continue;
+        Query *q = lane_query(a->context, a->ray, N, l);
+        int64_t f = LANE_U(a->hit, N, HIT_PRIM, l);
+        if (leaves(q, TRIANGLE, f)) {
+            a->valid[l] = 0;
+            continue;
+        }
+        double t = triangle_plane_t(&q->w->t, f, q->o, q->d,
+                                    (double)LANE_F(a->ray, N, RAY_TFAR, l));
+        if (beats(q, t, TRIANGLE, f)) {
+            q->best = t;
+            q->kind = TRIANGLE;
+            q->idx = f;
+            q->u = LANE_F(a->hit, N, HIT_U, l);
+            q->v = LANE_F(a->hit, N, HIT_V, l);
+        } else {
+            a->valid[l] = 0;
+        }
     }
 }
 
 /* The same for shadow rays: not the triangle the ray leaves, and its float64 t short of the
  * segment's end. */
 static void triangle_occluded_filter(const RTCFilterFunctionNArguments *a) {
-    if (!a->valid[0]) return;
-    Query *q = (Query *)a->context;
-    int64_t f = a->hit->primID;
-    if (leaves(q, TRIANGLE, f) ||
-        !(triangle_plane_t(&q->w->t, f, q->o, q->d, (double)a->ray->tfar) < q->best))
-        a->valid[0] = 0;
+    unsigned int N = a->N;
+    for (unsigned int l = 0; l < N; l++) {
+        if (!a->valid[l]) continue;
+        Query *q = lane_query(a->context, a->ray, N, l);
+        int64_t f = LANE_U(a->hit, N, HIT_PRIM, l);
+        if (leaves(q, TRIANGLE, f) ||
+            !(triangle_plane_t(&q->w->t, f, q->o, q->d, (double)LANE_F(a->ray, N, RAY_TFAR, l))
+              < q->best))
+            a->valid[l] = 0;
+    }
 }
 
 /* ---- building -------------------------------------------------------------------------------- */
@@ -387,23 +357,10 @@ int64_t rf_embree_version(void) {
 
 void rf_world_free(World *W) {
     if (!W) return;
+    trace_scratch_free(atomic_exchange(&W->scratch, NULL));
     rtcReleaseScene(W->scene);
     rtcReleaseDevice(W->device);
     free(W);
-}
-
-/* A fresh query for the ray o + t·d (3 doubles each) leaving analytic primitive `origin`. */
-static inline void begin_query(Query *q, const World *W, const double *o, const double *d,
-                               int64_t origin, int outward) {
-    memset(q->embree_context, 0xff, sizeof q->embree_context); /* no instance on the stack */
-    q->w = W;
-    for (int j = 0; j < 3; j++) {
-        q->o[j] = o[j];
-        q->d[j] = d[j];
-    }
-    q->origin = origin;
-    q->outward = outward;
-    q->tests = 0;
 }
 
 /* begin_query for row k of the (n, 3) arrays o, d and the optional per-row origin, outward. */
@@ -412,7 +369,7 @@ static inline void start_query(Query *q, const World *W, const double *o, const 
     begin_query(q, W, o + 3 * k, d + 3 * k, origin ? origin[k] : -1, outward ? outward[k] : 0);
 }
 
-static inline void fill_ray(RTCRay *r, const Query *q, float tfar, int64_t k) {
+static inline void fill_ray(RTCRay *r, const Query *q, float tfar) {
     r->org_x = (float)q->o[0];
     r->org_y = (float)q->o[1];
     r->org_z = (float)q->o[2];
@@ -423,61 +380,127 @@ static inline void fill_ray(RTCRay *r, const Query *q, float tfar, int64_t k) {
     r->time = 0.0f;
     r->tfar = tfar;
     r->mask = 0xffffffffu;
-    r->id = (unsigned int)k;
+    r->id = 0; /* the query is the context itself (lane_query) */
     r->flags = 0;
 }
 
-/* Embree's tfar for a float64 reach t: rounded up (never cut short), at most 3e38 */
-static inline float f32_limit(double t) { return t < 3.0e38 ? f32_up(t) : 3.0e38f; }
-
-/* Nearest hit of n rays, planes first (the first of equal t wins, as Geometry._planes), into
+/* The nearest hit of one ray, planes first (the first of equal t wins, as Geometry._planes):
  * t, kind, idx (inf, MISS, -1 where nothing is hit); u, v for triangle hits (else 0). Returns
  * the number of exact analytic tests run. */
-int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
-                   const int64_t *origin, const uint8_t *outward, double *t, int8_t *kind,
-                   int64_t *idx, double *u, double *v) {
+int64_t kernel_closest1(const World *W, const double *o, const double *d, int64_t origin,
+                        int outward, Hit1 *h) {
     RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, NULL, NULL, NULL};
     Query q;
     RTCRayHit rh;
+    begin_query(&q, W, o, d, origin, outward);
+    q.best = INFINITY;
+    q.kind = MISS;
+    q.idx = -1;
+    for (int64_t j = 0; j < W->t.n_plane; j++) {
+        double tp = plane_t(&W->t, j, q.o, q.d);
+        if (tp < q.best) {
+            q.best = tp;
+            q.kind = PLANE;
+            q.idx = j;
+        }
+    }
+    q.u = q.v = 0.0;
+    fill_ray(&rh.ray, &q, f32_limit(q.best));
+    rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+    args.context = &q;
+    rtcIntersect1(W->scene, &rh, &args);
+    h->t = q.best;
+    h->kind = q.kind;
+    h->idx = q.idx;
+    h->u = q.u;
+    h->v = q.v;
+    return q.tests;
+}
+
+/* kernel_closest1 of n <= 8 rays o, d (n, 3) leaving primitives origin (n,) on their outer side
+ * where outward (n,) (both NULL: none), as one packet (rtcIntersect8): h[0..n-1]. Returns the
+ * exact analytic tests run. */
+int64_t kernel_closest8(const World *W, int n, const double *o, const double *d,
+                        const int64_t *origin, const uint8_t *outward, Hit1 *h) {
+    RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, NULL, NULL, NULL};
+    Query q[8];
+    RTCRayHit8 rh;
+    _Alignas(32) int valid[8];
     int64_t tests = 0;
-    for (int64_t k = 0; k < n; k++) {
-        start_query(&q, W, o, d, k, origin, outward);
-        q.best = INFINITY;
-        q.kind = MISS;
-        q.idx = -1;
+    for (int l = 0; l < 8; l++) {
+        int live = l < n;
+        valid[l] = live ? -1 : 0;
+        int r = live ? l : 0;
+        begin_query(&q[l], W, o + 3 * r, d + 3 * r, origin ? origin[r] : -1,
+                    outward ? outward[r] : 0);
+        q[l].best = INFINITY;
+        q[l].kind = MISS;
+        q[l].idx = -1;
         for (int64_t j = 0; j < W->t.n_plane; j++) {
-            double tp = plane_t(&W->t, j, q.o, q.d);
-            if (tp < q.best) {
-                q.best = tp;
-                q.kind = PLANE;
-                q.idx = j;
+            double tp = plane_t(&W->t, j, q[l].o, q[l].d);
+            if (tp < q[l].best) {
+                q[l].best = tp;
+                q[l].kind = PLANE;
+                q[l].idx = j;
             }
         }
-        q.u = q.v = 0.0;
-        fill_ray(&rh.ray, &q, f32_limit(q.best), k);
-        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-        rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
-        rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-        args.context = &q;
-        rtcIntersect1(W->scene, &rh, &args);
-        tests += q.tests;
-        t[k] = q.best;
-        kind[k] = (int8_t)q.kind;
-        idx[k] = q.idx;
-        u[k] = q.u;
-        v[k] = q.v;
+        q[l].u = q[l].v = 0.0;
+        rh.ray.org_x[l] = (float)q[l].o[0];
+        rh.ray.org_y[l] = (float)q[l].o[1];
+        rh.ray.org_z[l] = (float)q[l].o[2];
+        rh.ray.tnear[l] = 0.0f;
+        rh.ray.dir_x[l] = (float)q[l].d[0];
+        rh.ray.dir_y[l] = (float)q[l].d[1];
+        rh.ray.dir_z[l] = (float)q[l].d[2];
+        rh.ray.time[l] = 0.0f;
+        rh.ray.tfar[l] = f32_limit(q[l].best);
+        rh.ray.mask[l] = 0xffffffffu;
+        rh.ray.id[l] = (unsigned int)l;
+        rh.ray.flags[l] = 0;
+        rh.hit.geomID[l] = rh.hit.primID[l] = rh.hit.instID[0][l] = RTC_INVALID_GEOMETRY_ID;
+    }
+    args.context = &q[0];
+    rtcIntersect8(valid, W->scene, &rh, &args);
+    for (int l = 0; l < n; l++) {
+        tests += q[l].tests;
+        h[l].t = q[l].best;
+        h[l].kind = q[l].kind;
+        h[l].idx = q[l].idx;
+        h[l].u = q[l].u;
+        h[l].v = q[l].v;
+    }
+    return tests;
+}
+
+/* Nearest hit of n rays (kernel_closest1 row by row) into t, kind, idx, u, v. Returns the
+ * number of exact analytic tests run. */
+int64_t rf_closest(const World *W, int64_t n, const double *o, const double *d,
+                   const int64_t *origin, const uint8_t *outward, double *t, int8_t *kind,
+                   int64_t *idx, double *u, double *v) {
+    int64_t tests = 0;
+    Hit1 h;
+    for (int64_t k = 0; k < n; k++) {
+        tests += kernel_closest1(W, o + 3 * k, d + 3 * k, origin ? origin[k] : -1,
+                                 outward ? outward[k] : 0, &h);
+        t[k] = h.t;
+        kind[k] = (int8_t)h.kind;
+        idx[k] = h.idx;
+        u[k] = h.u;
+        v[k] = h.v;
     }
     return tests;
 }
 
 /* One shadow segment: anything on o + t·d for 0 < t < dist, planes first. */
-static int occluded1(const World *W, Query *q, double dist, int64_t k) {
+int kernel_occluded1(const World *W, Query *q, double dist) {
     for (int64_t j = 0; j < W->t.n_plane; j++)
         if (plane_t(&W->t, j, q->o, q->d) < dist) return 1;
     RTCQueryArguments args = {0, RTC_FEATURE_FLAG_ALL, q, NULL, NULL};
     _Alignas(16) RTCRay ray;
     q->best = dist;
-    fill_ray(&ray, q, f32_limit(dist), k);
+    fill_ray(&ray, q, f32_limit(dist));
     rtcOccluded1(W->scene, &ray, &args);
     return ray.tfar == -INFINITY;
 }
@@ -491,71 +514,9 @@ int64_t rf_occluded(const World *W, int64_t n, const double *o, const double *d,
     int64_t tests = 0;
     for (int64_t k = 0; k < n; k++) {
         start_query(&q, W, o, d, k, origin, outward);
-        blocked[k] = (uint8_t)occluded1(W, &q, dist[k], k);
+        blocked[k] = (uint8_t)kernel_occluded1(W, &q, dist[k]);
         tests += q.tests;
     }
     return tests;
 }
 
-/* ---- local shading (tracer/shading.py's local, fused) ---------------------------------------- */
-typedef struct {
-    const double *ka, *kd, *ks, *shininess; /* (M,) */
-    const double *ambient;                  /* (3,) */
-    const double *light_pos, *light_color;  /* (L, 3) */
-    int64_t n_lights;
-    double shadow_reach;                    /* 1 - SHADOW_BIAS */
-} Shading;
-
-/* out (k, 3) = ka·C·ambient + Σ over lights, in order, of the unshadowed
- * [kd·C·(N·L) + ks·max(0, R·V)^n]·light, the same operations in the same order as
- * shading.local, shadow rays cast here (the same rays: spawned as shading.spawn, aimed at the
- * light, reach·(1 − SHADOW_BIAS)). n: the shading normal facing the ray d; ng: the geometric
- * normal; prim: the analytic id each point lies on; off: its spawn offset (tracer/spawn.py). Returns the number of shadow rays cast;
- * *tests gets the exact analytic tests they ran. (pow is libm's: numpy's `**` may differ from it
- * in the last bit, so this is not bit-identical to the numpy stage's shading.) */
-int64_t rf_local(const World *W, const Shading *S, int64_t k, const double *p, const double *ng,
-                 const double *n, const double *d, const double *color, const int64_t *mat,
-                 const int64_t *prim, const double *off, double *out, int64_t *tests) {
-    Query q;
-    int64_t shadows = 0;
-    *tests = 0;
-    for (int64_t i = 0; i < k; i++) {
-        const double *P = p + 3 * i, *G = ng + 3 * i, *N = n + 3 * i, *D = d + 3 * i;
-        const double *C = color + 3 * i;
-        double *O = out + 3 * i;
-        int64_t m = mat[i];
-        double kd = S->kd[m], ks = S->ks[m], ka = S->ka[m];
-        for (int c = 0; c < 3; c++) O[c] = (ka * C[c]) * S->ambient[c];
-        if (!(kd > 0.0 || ks > 0.0)) continue;
-        double ndv = -dot3(N, D);
-        for (int64_t j = 0; j < S->n_lights; j++) {
-            const double *LP = S->light_pos + 3 * j, *LC = S->light_color + 3 * j;
-            double tl[3] = {LP[0] - P[0], LP[1] - P[1], LP[2] - P[2]};
-            double len = sqrt(dot3(tl, tl));
-            double lv[3] = {tl[0] / len, tl[1] / len, tl[2] / len};
-            double nd = dot3(N, lv);
-            if (!(nd > 0.0)) continue;
-            int outward = dot3(G, lv) >= 0.0;
-            double side = outward ? off[i] : -off[i];
-            double so[3] = {P[0] + side * G[0], P[1] + side * G[1], P[2] + side * G[2]};
-            double reach[3] = {LP[0] - so[0], LP[1] - so[1], LP[2] - so[2]};
-            double rd = sqrt(dot3(reach, reach));
-            double aim[3] = {reach[0] / rd, reach[1] / rd, reach[2] / rd};
-            begin_query(&q, W, so, aim, prim[i], outward);
-            int blocked = occluded1(W, &q, rd * S->shadow_reach, i);
-            *tests += q.tests;
-            shadows++;
-            if (blocked) continue;
-            double diffuse = kd * nd;
-            double term[3] = {diffuse * C[0], diffuse * C[1], diffuse * C[2]};
-            if (ks > 0.0) {
-                double rv = 2.0 * nd * ndv + dot3(lv, D);
-                double base = isnan(rv) ? rv : (0.0 >= rv ? 0.0 : rv); /* np.maximum(0, rv) */
-                double shine = ks * pow(base, S->shininess[m]);
-                for (int c = 0; c < 3; c++) term[c] = term[c] + shine;
-            }
-            for (int c = 0; c < 3; c++) O[c] = O[c] + term[c] * LC[c];
-        }
-    }
-    return shadows;
-}
