@@ -94,7 +94,12 @@ static inline double plane_t(const Tables *T, int64_t j, const double *o, const 
 
 static inline float f32_up(double t) { /* a float32 >= t (Embree's tfar must not cut it) */
     float f = (float)t;
-    return (double)f < t ? nextafterf(f, INFINITY) : f;
+    if (!((double)f < t)) return f;
+    uint32_t b; /* nextafterf(f, INFINITY) (f is a number below +inf here), without the call */
+    memcpy(&b, &f, sizeof b);
+    b = f == 0.0f ? 1u : (f > 0.0f ? b + 1u : b - 1u);
+    memcpy(&f, &b, sizeof f);
+    return f;
 }
 
 /* Embree's tfar for a float64 reach t: rounded up (never cut short), at most 3e38 */

@@ -23,6 +23,7 @@
 #include "kernel.h"
 #include "trace.h"
 
+#define CHUNK 4096 /* eye rays through all generations at a time */
 #define SPAWN_EPS 2e-5                         /* tracer/spawn.py */
 #define SPAWN_REL (1.0 / 17592186044416.0)     /* 2^-44 */
 
@@ -165,7 +166,8 @@ static int gen_reserve(Gen *g, int64_t n) {
  * sample, its miss and hit sums of this generation, the generation that last touched it and
  * the list of samples touched. Kept in the World between calls (World.scratch). */
 struct Scratch {
-    Gen cur, next, refr;
+    Gen eye, a, b, refr; /* the first generation (the caller's rays), two more, refracted */
+    Gen *next;           /* where this generation's reflected children go */
     double *part;   /* (cap, 6): miss rgb, hit rgb */
     int64_t *stamp; /* (cap,) */
     int64_t *touched;
@@ -175,8 +177,9 @@ struct Scratch {
 void trace_scratch_free(void *p) {
     Scratch *s = p;
     if (!s) return;
-    gen_free(&s->cur);
-    gen_free(&s->next);
+    gen_free(&s->eye);
+    gen_free(&s->a);
+    gen_free(&s->b);
     gen_free(&s->refr);
     free(s->part);
     free(s->stamp);
@@ -219,7 +222,7 @@ static inline void spawn_children(Scratch *X, const Trace *R, const Surf *s, con
     if (kr > 0.0 && !(min_weight > 0.0 && !(w * kr >= min_weight))) {
         double rd[3];
         reflect3(dk, nf, rd);
-        push_child(&X->next, s, rd, w * kr, smp);
+        push_child(X->next, s, rd, w * kr, smp);
     }
     if (kt > 0.0 && !(min_weight > 0.0 && !(w * kt >= min_weight))) {
         int entering = dot3(s->ng, dk) < 0.0;
@@ -250,13 +253,12 @@ static void gen_append(Gen *dst, const Gen *g) {
     dst->n = a + b;
 }
 
-/* Rays k .. k+m-1 (m <= 8) of the generation X->cur: their hits, misses and shading into the
+/* Rays k .. k+m-1 (m <= 8) of the generation cur: their hits, misses and shading into the
  * samples' sums, their children; as packets (rtcIntersect8, rtcOccluded8) where `packets`.
  * Returns the number of hits. */
 static int64_t trace_block(const World *W, const Shading *S, const Trace *R, Scratch *X,
-                           int64_t k, int m, int packets, int last, double min_weight,
-                           int64_t depth, int64_t *stats) {
-    Gen *cur = &X->cur;
+                           const Gen *cur, int64_t k, int m, int packets, int last,
+                           double min_weight, int64_t depth, int64_t *stats) {
     Hit1 h[8];
     Surf s[8];
     int lane[8], nh = 0;
@@ -330,9 +332,9 @@ Scratch *trace_take(const World *W, int64_t n, double **o, double **d) {
     World *Wm = (World *)W; /* only its scratch slot changes */
     Scratch *X = atomic_exchange(&Wm->scratch, NULL);
     if (!X) X = calloc(1, sizeof(Scratch));
-    if (X && !gen_reserve(&X->cur, n) && !samples_reserve(X, n)) {
-        *o = X->cur.o;
-        *d = X->cur.d;
+    if (X && !gen_reserve(&X->eye, n) && !samples_reserve(X, n)) {
+        *o = X->eye.o;
+        *d = X->eye.d;
         return X;
     }
     trace_scratch_free(X);
@@ -353,43 +355,52 @@ static void trace_give(const World *W, Scratch *X) {
 int64_t trace_run(const World *W, const Shading *S, const Trace *R, Scratch *X, int64_t n,
                   double min_weight, double *out, int64_t *stats) {
     int64_t rc = -1;
-    Gen *cur = &X->cur;
+    Gen *eye = &X->eye;
     for (int64_t k = 0; k < n; k++) {
-        cur->weight[k] = 1.0;
-        cur->sample[k] = k;
-        cur->origin[k] = -1;
-        cur->outward[k] = 0;
+        eye->weight[k] = 1.0;
+        eye->sample[k] = k;
+        eye->origin[k] = -1;
+        eye->outward[k] = 0;
         X->stamp[k] = -1;
     }
-    cur->n = n;
     memset(out, 0, 3 * (size_t)n * sizeof(double));
     stats[0] += n;
-    for (int64_t depth = 0; depth <= R->max_depth && cur->n > 0; depth++) {
-        int last = depth == R->max_depth;
-        if (!last && (gen_reserve(&X->next, 2 * cur->n) || gen_reserve(&X->refr, cur->n)))
-            goto done;
-        X->next.n = X->refr.n = 0;
-        int64_t hits = 0;
-        X->touched_n = 0;
-        int packets = depth == 0; /* eye rays are coherent: packets of 8 (docs/benchmarks.md) */
-        for (int64_t k = 0; k < cur->n; k += 8) {
-            int m = cur->n - k < 8 ? (int)(cur->n - k) : 8;
-            hits += trace_block(W, S, R, X, k, m, packets, last, min_weight, depth, stats);
+    /* CHUNK eye rays at a time through all generations (a sample's sums depend on its own ray
+     * tree only, never on the batch): the generations' buffers stay small */
+    for (int64_t c0 = 0; c0 < n; c0 += CHUNK) {
+        int64_t c1 = n - c0 < CHUNK ? n : c0 + CHUNK;
+        Gen view = {eye->o + 3 * c0, eye->d + 3 * c0, eye->weight + c0, eye->sample + c0,
+                    eye->origin + c0, eye->outward + c0, c1 - c0, c1 - c0};
+        Gen *cur = &view, *spare = &X->b;
+        X->next = &X->a;
+        for (int64_t depth = 0; depth <= R->max_depth && cur->n > 0; depth++) {
+            int last = depth == R->max_depth;
+            if (!last && (gen_reserve(X->next, 2 * cur->n) || gen_reserve(&X->refr, cur->n)))
+                goto done;
+            X->next->n = X->refr.n = 0;
+            int64_t hits = 0;
+            X->touched_n = 0;
+            int packets = depth == 0; /* eye rays are coherent: packets of 8 */
+            for (int64_t k = 0; k < cur->n; k += 8) {
+                int m = cur->n - k < 8 ? (int)(cur->n - k) : 8;
+                hits += trace_block(W, S, R, X, cur, k, m, packets, last, min_weight, depth,
+                                    stats);
+            }
+            /* out += Σ misses, then += Σ hits, per sample (np.bincount's sums, then the add) */
+            for (int64_t j = 0; j < X->touched_n; j++) {
+                int64_t smp = X->touched[j];
+                const double *part = X->part + 6 * smp;
+                double *o = out + 3 * smp;
+                for (int c = 0; c < 3; c++) o[c] = (o[c] + part[c]) + part[3 + c];
+            }
+            if (hits == 0 || last) break;
+            stats[2] += X->next->n;
+            stats[3] += X->refr.n;
+            gen_append(X->next, &X->refr); /* the refracted children after the reflected ones */
+            Gen *done_gen = cur == &view ? spare : cur;
+            cur = X->next;
+            X->next = done_gen;
         }
-        /* out += Σ misses, then += Σ hits, per sample (np.bincount's sums, then the add) */
-        for (int64_t j = 0; j < X->touched_n; j++) {
-            int64_t smp = X->touched[j];
-            const double *part = X->part + 6 * smp;
-            double *o = out + 3 * smp;
-            for (int c = 0; c < 3; c++) o[c] = (o[c] + part[c]) + part[3 + c];
-        }
-        if (hits == 0 || last) break;
-        stats[2] += X->next.n;
-        stats[3] += X->refr.n;
-        gen_append(&X->next, &X->refr); /* the refracted children after the reflected ones */
-        Gen swap = X->cur;
-        X->cur = X->next;
-        X->next = swap;
     }
     rc = 0;
 done:
