@@ -2,8 +2,9 @@
 
 In this one process: build the World of the seeds workload, render it tile by tile (64x64, timed),
 and after each tile render it again (untimed) with `world.hits.record = []`, which records every
-query's rays (the rays the tracer asked about; while recording, shading runs its numpy path, so
-the shadow rays the kernel's fused shading would cast from C are recorded too), then replay them
+query's rays (the rays the tracer asked about; while recording, the depth loop and shading run
+their numpy path, so the shadow rays the kernel's fused shading would cast from C are recorded
+too; the timed render runs the kernel's depth loop, tracer/native/trace.c), then replay them
 through a single embreex triangle scene (`rtcore_scene.EmbreeScene` + `TriangleMesh`) built
 from `world.prims` by bench/hull_mesh.py: the exact triangles, an 80-face icosphere around each
 sphere, a 6-sided capped prism around each cone, a bounding rectangle for each non-convex
@@ -85,7 +86,7 @@ def measure_floor(scene: Any, tile: int = TILE) -> dict[str, Any]:
             render_tile(world, rect, stats)
             render_s += time.perf_counter() - t0
             # the same tile again, untimed, recording its rays (recording copies every batch,
-            # and shading takes its numpy path to expose the shadow rays); its counters dropped
+            # and the depth loop takes its numpy path to expose the shadow rays); counters dropped
             counted = copy.copy(hits.counters)
             hits.record = []
             render_tile(world, rect, new_stats())
@@ -177,7 +178,7 @@ def print_floor(r: dict[str, Any]) -> None:
         ("rayfarm render, 1 process (s)", f"{r['render_s']:.2f}"),
         ("  rayfarm Mrays/s", f"{r['rays_total'] / r['render_s'] / 1e6:.2f}"),
         ("ratio rayfarm / floor (target <= 3)", f"{r['ratio']:.2f}"),
-        ("kernel's own time, hits + fused shading (s)", f"{r['embree_s']:.2f}"),
+        ("kernel's own time, the depth loop's calls (s)", f"{r['embree_s']:.2f}"),
         ("  kernel / floor", f"{r['embree_s'] / r['floor_s']:.2f}"),
         ("kernel rays (embree_rays)", f"{r['embree_rays']:,}"),
         ("  embree_rays / logical ray", f"{r['embree_rays'] / r['rays_total']:.2f}"),
