@@ -36,7 +36,7 @@ import numpy as np
 from .passes import Samples
 from .sampling import BATCH_SAMPLES, progressive_offsets
 from .tiles import Rect
-from .whitted import trace
+from .whitted import trace_camera
 from .world import World
 
 
@@ -72,10 +72,7 @@ def sample_sums(
         check_stop(should_stop)
         r, c = rows[a : a + step], cols[a : a + step]
         sx, sy = progressive_offsets(world.seed, r, c, first, count)
-        dirs = world.camera.directions(np.repeat(r, count), np.repeat(c, count), sx.ravel(),
-                                       sy.ravel())  # fmt: skip
-        orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
-        rgb = trace(world, orig, dirs, stats).reshape(len(r), count, 3)
+        rgb = trace_camera(world, r, c, sx, sy, stats).reshape(len(r), count, 3)
         if init is None:
             acc = rgb[:, 0].copy()
             acc2 = rgb[:, 0] * rgb[:, 0]

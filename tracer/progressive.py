@@ -32,7 +32,7 @@ from .adaptive import (
 from .passes import Samples, fixed_bounds, pass_count
 from .sampling import BATCH_SAMPLES, pixel_offsets
 from .tiles import Rect, as_rect
-from .whitted import trace
+from .whitted import trace_camera
 from .world import World
 
 __all__ = ["Samples", "next_samples", "pass_count", "render_pass"]
@@ -96,11 +96,8 @@ def _fixed_pass(world, rect, state, first, last, stats, should_stop) -> Samples:
         check_stop(should_stop)
         r, c = rows[a : a + step], cols[a : a + step]
         sx, sy = pixel_offsets(world.seed, spp, r, c)
-        sx, sy = sx[:, first:last], sy[:, first:last]
-        dirs = world.camera.directions(np.repeat(r, count), np.repeat(c, count), sx.ravel(),
-                                       sy.ravel())  # fmt: skip
-        orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
-        rgb = trace(world, orig, dirs, stats).reshape(len(r), count, 3)
+        sx, sy = np.ascontiguousarray(sx[:, first:last]), np.ascontiguousarray(sy[:, first:last])
+        rgb = trace_camera(world, r, c, sx, sy, stats).reshape(len(r), count, 3)
         if state is None:
             acc = rgb[:, 0].copy()
             js = range(1, count)
