@@ -75,6 +75,7 @@ __all__ = [
     "OBJECT_TYPES",
     "Plane",
     "Polygon",
+    "Radiosity",
     "Scene",
     "SceneError",
     "Sphere",
@@ -212,6 +213,34 @@ class Material(BaseModel):
     kt: NonNegFloat = 0.0
     ior: PositiveFloat = 1.0
     checker: Checker | None = None
+    # extension (scene-v1 "light beyond Whitted"): radiance the surface emits; left out of the
+    # dump at its default, so canonical_json and scene_hash of a v1 document do not change
+    emission: Colour = (0.0, 0.0, 0.0)
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        if self.emission == (0.0, 0.0, 0.0):
+            data.pop("emission", None)
+        return data
+
+
+class Radiosity(BaseModel):
+    """Diffuse interreflection (scene-v1 extension, tracer/radiosity.py): patches of about
+    ``patch_size`` (scene units; default none: 1/50 of the largest side of the scene's bounding
+    box), light bounced ``bounces`` times between them."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    patch_size: PositiveFloat | None = None
+    bounces: Annotated[Int, Field(ge=0)] = 8
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        if self.patch_size is None:
+            data.pop("patch_size", None)
+        return data
 
 
 class Scene(BaseModel):
@@ -227,6 +256,7 @@ class Scene(BaseModel):
     lights: list[Light]
     materials: dict[Annotated[str, Field(min_length=1)], Material]
     objects: Objects
+    radiosity: Radiosity | None = None  # extension: left out of the dump when absent
 
     _base_dir: Path | None = PrivateAttr(default=None)
 
@@ -243,6 +273,13 @@ class Scene(BaseModel):
         if issues:
             raise semantic(issues[: _MAX_ISSUES * 5])
         return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        if self.radiosity is None:
+            data.pop("radiosity", None)
+        return data
 
     @property
     def base_dir(self) -> Path | None:

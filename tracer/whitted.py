@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import shading
+from .radiosity_gather import extension_light
 from .spawn import spawn
 from .surfaces import surfaces
 from .vec import dot, normalize, take
@@ -71,6 +72,8 @@ def trace(
         color = shading.surface_color(world, s.mat, s.p)
         w, srow = weight.take(rows), sample.take(rows)
         _accumulate(out, srow, w[:, None] * shading.local(world, s, nf, dh, color, stats))
+        if world.extended:  # emission, radiosity (scene-v1 extensions; off in v1 scenes)
+            _accumulate(out, srow, w[:, None] * extension_light(world, s, hits, rows, dh, color))
         if depth == world.max_depth:
             break
         kr, kt = mats.kr.take(s.mat), mats.kt.take(s.mat)

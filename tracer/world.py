@@ -26,6 +26,8 @@ from .hits import Primitives
 from .loaders.meshes import object_arrays
 from .native.hits import NativeHits
 from .object_table import CONE, POLYGON, SPHERE
+from .radiosity import RadiositySolution, solve
+from .radiosity_gather import Gather
 from .scene import Scene
 from .vec import max_abs, normalize
 
@@ -60,6 +62,7 @@ class Materials:
     checker: np.ndarray  # (M,) bool
     checker_color: np.ndarray  # (M, 3)
     checker_size: np.ndarray  # (M,)
+    emission: np.ndarray  # (M, 3) (scene-v1 extension; zeros where none)
 
     @classmethod
     def build(cls, materials: dict) -> Materials:
@@ -85,13 +88,16 @@ class Materials:
                 -1, 3
             ),
             np.array([c.size if c else 1.0 for c in chk], dtype=np.float64),
+            col("emission").reshape(-1, 3),
         )
 
 
 class World:
     """The prepared scene. Build once per process; render any number of tiles from it."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, radiosity: RadiositySolution | None = None):
+        """`radiosity`: the scene's radiosity solution (tracer/radiosity.py's solve), computed
+        here when the scene has ``radiosity`` and none is given (ignored when it has not)."""
         self.scene = scene
         img = scene.image
         self.width, self.height = img.width, img.height
@@ -118,6 +124,21 @@ class World:
         )
         self.prims: Primitives = self._build_primitives()
         self.hits = NativeHits(self.prims)  # tracer/hits.py's HitsStage, and the fused shade
+        # the extensions beyond Whitted (tracer/radiosity_gather.py); all off for a v1 scene
+        self.emissive = bool((self.materials.emission > 0.0).any())
+        self.radiosity: RadiositySolution | None = None
+        self.gather: Gather | None = None
+        if scene.radiosity is not None:
+            self.ambient = np.zeros(3)  # radiosity replaces the ambient term
+            self.attach_radiosity(solve(self) if radiosity is None else radiosity)
+        self.extended = self.emissive or self.gather is not None
+
+    def attach_radiosity(self, solution: RadiositySolution) -> None:
+        """Use `solution` (this scene's, e.g. computed once by the farm and shipped as bytes)."""
+        if self.scene.radiosity is None:
+            raise ValueError("the scene has no radiosity block")
+        self.radiosity = solution
+        self.gather = Gather(solution)
 
     # -- normalised space ---------------------------------------------------------------------
     def to_local(self, x: np.ndarray) -> np.ndarray:
