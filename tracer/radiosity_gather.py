@@ -8,7 +8,7 @@ arrives from. The weights go to 0 smoothly at the kernel's edge, so the interpol
 no seams at patch boundaries. A point of a plane beyond the region its patches cover takes the
 light of the plane's point nearest inside it (tracer/radiosity_patches.py).
 
-Patches are found through a hash grid of cell 2·max r_i (each query looks in its 27 cells).
+Patches are found through a hash grid (`Gather`): each point looks in its own cell only.
 """
 
 from __future__ import annotations
@@ -25,19 +25,31 @@ NORMAL_MIN = 0.5  # neighbours whose normal is within 60° of the point's
 
 
 class Gather:
-    """Interpolated H (module docstring) over one solution."""
+    """Interpolated H (module docstring) over one solution.
+
+    A hash grid of cell the median kernel radius lists every patch in each cell its kernel's box
+    overlaps, so that a point looks in its own cell only."""
 
     def __init__(self, sol: RadiositySolution):
         self.sol = sol
         n = len(sol)
         self.kernel = 2.0 * np.maximum(sol.radius, 1e-12)
-        self.cell = float(self.kernel.max()) if n else 1.0
-        keys = self._keys(np.floor(sol.centre / self.cell).astype(np.int64)) if n else np.zeros(0)
+        self.kernel2 = self.kernel * self.kernel
+        self.cell = float(np.median(self.kernel)) if n else 1.0
+        lo = np.floor((sol.centre - self.kernel[:, None]) / self.cell).astype(np.int64)
+        hi = np.floor((sol.centre + self.kernel[:, None]) / self.cell).astype(np.int64)
+        span = hi - lo + 1  # (N, 3) cells per axis
+        per = span.prod(axis=1)
+        patch = np.repeat(np.arange(n), per)
+        j = np.arange(len(patch)) - np.repeat(np.cumsum(per) - per, per)  # index in the box
+        sy, sz = span[patch, 1], span[patch, 2]
+        ijk = lo[patch] + np.stack([j // (sy * sz), (j // sz) % sy, j % sz], axis=1)
+        keys = self._keys(ijk) if n else np.zeros(0, np.int64)
         order = np.argsort(keys, kind="stable")
-        self.order = order
+        self.patch = patch[order]
         self.ukeys, self.start, self.count = np.unique(keys[order], return_index=True,
                                                        return_counts=True)  # fmt: skip
-        self.maxc = int(self.count.max()) if n else 0
+        self.maxc = int(self.count.max()) if n else 0  # 0: no patches, no light
 
     @staticmethod
     def _keys(ijk: np.ndarray) -> np.ndarray:
@@ -55,30 +67,31 @@ class Gather:
         return out
 
     def _block(self, p, ng, side):
+        """The kernel sum over every (point, patch) pair of each point's cell, as flat arrays
+        (no padding), added per point by bincount in a fixed order."""
         k = len(p)
-        base = np.floor(p / self.cell).astype(np.int64)
-        off = np.stack(np.meshgrid(*([np.arange(-1, 2)] * 3), indexing="ij"), -1).reshape(-1, 3)
-        keys = self._keys(base[:, None, :] + off[None])  # (k, 27)
-        pos = np.searchsorted(self.ukeys, keys)
-        pos = np.minimum(pos, len(self.ukeys) - 1)
-        found = self.ukeys[pos] == keys
-        cnt = np.where(found, self.count[pos], 0)
-        j = np.arange(self.maxc)
-        slot = self.start[pos][..., None] + j  # (k, 27, maxc)
-        ok = j < cnt[..., None]
-        cand = self.order[np.where(ok, slot, 0)].reshape(k, -1)
-        ok = ok.reshape(k, -1)
+        keys = self._keys(np.floor(p / self.cell).astype(np.int64))
+        pos = np.minimum(np.searchsorted(self.ukeys, keys), len(self.ukeys) - 1)
+        cnt = np.where(self.ukeys[pos] == keys, self.count[pos], 0)
+        total = int(cnt.sum())
+        if not total:
+            return np.zeros((k, 3))
+        first = np.cumsum(cnt) - cnt  # where each point's run starts among the pairs
+        patch = self.patch[np.repeat(self.start[pos] - first, cnt) + np.arange(total)]
+        query = np.repeat(np.arange(k), cnt)
         sol = self.sol
-        d = sol.centre[cand] - p[:, None, :]
-        q = np.einsum("kmc,kmc->km", d, d) / self.kernel[cand] ** 2
-        agree = np.einsum("kmc,kc->km", sol.normal[cand], ng)
+        d = sol.centre[patch] - p[query]
+        q = (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]) / self.kernel2[patch]
+        n = sol.normal[patch]
+        g = ng[query]
+        agree = n[:, 0] * g[:, 0] + n[:, 1] * g[:, 1] + n[:, 2] * g[:, 2]
         wn = np.clip((agree - NORMAL_MIN) / (1.0 - NORMAL_MIN), 0.0, 1.0)
-        w = np.where(ok & (q < 1.0), (1.0 - np.minimum(q, 1.0)) ** 2 * wn * wn, 0.0)
-        total = w.sum(axis=1)
-        h = sol.irradiance[cand, side[:, None]]  # (k, m, 3)
+        w = np.where(q < 1.0, (1.0 - np.minimum(q, 1.0)) ** 2 * (wn * wn), 0.0)
+        wsum = np.bincount(query, w, minlength=k)
+        h = sol.irradiance[patch, side[query]]  # (pairs, 3)
+        out = np.stack([np.bincount(query, w * h[:, c], minlength=k) for c in range(3)], 1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            res = np.einsum("km,kmc->kc", w, h) / total[:, None]
-        return np.where(total[:, None] > 0.0, res, 0.0)
+            return np.where(wsum[:, None] > 0.0, out / wsum[:, None], 0.0)
 
 
 def plane_fallback(gather: Gather, p: np.ndarray, point: np.ndarray, normal: np.ndarray):

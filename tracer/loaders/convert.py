@@ -53,6 +53,8 @@ def _f_line(name: str, m, problems: list[tuple[str, str]]) -> str:
     loc = f"materials.{name}"
     if m.checker is not None:
         problems.append((f"{loc}.checker", "NFF has no checker texture (the checker is dropped)"))
+    if tuple(m.emission) != (0.0, 0.0, 0.0):
+        problems.append((f"{loc}.emission", "NFF has no emission (the emission is dropped)"))
     if m.ka != NFF_KA:
         problems.append((f"{loc}.ka", f"NFF's ka is always {NFF_KA:g}, got {m.ka:g}"))
     ks, kr, shine = m.ks, m.kr, m.shininess
@@ -153,6 +155,8 @@ def scene_to_nff(
         value = getattr(img, field)
         if value != default:
             problems.append((f"image.{field}", f"NFF has no {what}; got {value} (not {default})"))
+    if sc.radiosity is not None:
+        problems.append(("radiosity", "NFF has no radiosity (Whitted only: it is dropped)"))
     if tuple(sc.ambient) != (1.0, 1.0, 1.0):
         problems.append(("ambient", f"NFF's ambient is white, got {list(sc.ambient)}"))
 
