@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from tracer import radiosity  # noqa: E402
 from tracer.loading import load_scene  # noqa: E402
 from tracer.render import render_image  # noqa: E402
 from tracer.world import World  # noqa: E402
@@ -66,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     scene = load_scene(SCENE).with_image(width=args.size, height=args.size)
+    radiosity.MAX_PAIRS = 1e8  # the reference's patch size as asked (400 MB of form factors)
     rows = []
     ref, info = render(scene, args.ref_patch, 8)
     print(f"reference: patch {info['patch_size']:.3f}, {info['patches']} patches, solve "

@@ -39,8 +39,9 @@ TARGETS = 16  # points drawn on each shooter patch for the visibility rays
 OFFSET = 2e-5  # visibility rays start this far (normalised units, × max(1, |x|)) off the surface
 REACH = 1.0 - 1e-4  # and stop this short of the point they aim at (relative)
 ROW_BLOCK = 256  # receivers gathered together in a bounce
-# receivers × shooters at most (5 bytes each: 300 MB): a finer patch size is coarsened to fit
-MAX_PAIRS = 6e7
+# receivers × shooters at most (5 bytes each: 125 MB, a solve of about a minute): a finer patch
+# size is coarsened to fit
+MAX_PAIRS = 2.5e7
 
 
 @dataclass
@@ -204,6 +205,7 @@ def solve(world) -> RadiositySolution:
     r = world.scene.radiosity
     bounces = 8 if r is None else int(r.bounces)
     s = patch_size(world)
+    last = np.inf
     while True:  # pairs fall as s^-4: coarsen until the matrix fits (module docstring)
         p = build_patches(world.prims, s)
         emission = world.materials.emission[p.mat]  # (N, 3)
@@ -213,6 +215,12 @@ def solve(world) -> RadiositySolution:
         pairs = len(recv) * len(shoot)
         if pairs <= MAX_PAIRS:
             break
+        if pairs > 0.99 * last:  # triangles smaller than any patch: one patch each, always
+            raise ValueError(
+                f"radiosity: {len(p)} patches even at patch size {s * world.scale:.3g} (every "
+                f"triangle is at least one patch): {pairs:.3g} pairs exceed {MAX_PAIRS:.3g}; "
+                "meshes of that many triangles cannot take part in radiosity yet")  # fmt: skip
+        last = pairs
         s *= 1.02 * (pairs / MAX_PAIRS) ** 0.25
     n = len(p)
     radiance = np.zeros((n, 2, 3))

@@ -274,3 +274,30 @@ def test_every_surface_type_gets_patches(mixed_world):
     assert prims.n_spheres + prims.n_cones in owners  # the non-convex polygon
     assert any(o >= prims.n_analytic for o in owners)  # triangles (and the convex lamp's fan)
     assert (sol.irradiance.max(axis=(1, 2)) > 0).mean() > 0.5
+
+
+def test_too_fine_a_patch_size_is_coarsened(monkeypatch):
+    from tracer import radiosity
+
+    monkeypatch.setattr(radiosity, "MAX_PAIRS", 2e4)
+    d = doc(box(), {"w": {"color": [0.5] * 3, "kd": 1.0, "emission": [0.5] * 3}},
+            {"patch_size": 0.1, "bounces": 2})  # fmt: skip
+    world = World(load_scene(d))
+    sol = world.radiosity
+    assert len(sol) ** 2 <= 2e4 and float(sol.patch_size) > 0.1
+    img = render_image(world, 16)  # still the furnace's exact series
+    np.testing.assert_allclose(img, truncated(0.5, 0.5, 2), rtol=FURNACE_RTOL, atol=0)
+
+
+def test_meshes_too_fine_to_coarsen_are_an_error(monkeypatch):
+    from tracer import radiosity
+
+    monkeypatch.setattr(radiosity, "MAX_PAIRS", 1e3)
+    k = np.arange(60)
+    verts = np.stack([k * 0.01, np.zeros(60), np.zeros(60)], 1).tolist()
+    verts += (np.array(verts) + [0.0, 0.01, 0.0]).tolist()
+    faces = [[i, i + 1, 60 + i] for i in range(59)]
+    d = doc([{"type": "triangles", "vertices": verts, "faces": faces, "material": "w"}],
+            {"w": {}}, {})  # fmt: skip
+    with pytest.raises(ValueError, match="cannot take part in radiosity"):
+        World(load_scene(d))
