@@ -159,9 +159,10 @@ def test_energy_closed_box():
 
 
 # -- emission ------------------------------------------------------------------------------------
-def test_emission_seen_directly_and_in_a_mirror():
+def test_emission_seen_directly_in_a_mirror_and_through_glass():
     """No radiosity: an emitter adds E to the local term of every ray that hits it, lights
-    nothing else; seen in a mirror of kr = 0.5 it is 0.5·E. Exact (one product, one sum)."""
+    nothing else; seen in a mirror of kr = 0.5 it is 0.5·E, through two glass faces of kt = 0.5
+    0.25·E. Exact (products by powers of 2, sums with zeros)."""
     lamp = {"type": "polygon", "vertices": [[-1, -1, -2], [1, -1, -2], [1, 1, -2], [-1, 1, -2]],
             "material": "lamp"}  # fmt: skip
     mirror = {"type": "polygon", "vertices": [[-1, -1, 2], [-1, 1, 2], [1, 1, 2], [1, -1, 2]],
@@ -178,6 +179,13 @@ def test_emission_seen_directly_and_in_a_mirror():
                    max_depth=1)  # fmt: skip
     img = render_image(World(load_scene(mirrored)), 4)
     np.testing.assert_array_equal(img, np.broadcast_to(np.float32(0.5) * e, img.shape))
+    glass = [{"type": "polygon", "vertices": [[-1, -1, z], [1, -1, z], [1, 1, z], [-1, 1, z]],
+              "material": "glass"} for z in (-0.5, -0.6)]  # fmt: skip
+    mats["glass"] = {"ka": 0, "kd": 0, "kt": 0.5, "ior": 1.0}  # a slab that does not bend
+    through = doc([lamp, *glass], mats, eye=(0, 0, 0), look=(0, 0, -1), fov=20, size=9,
+                  max_depth=2)  # fmt: skip
+    img = render_image(World(load_scene(through)), 4)  # two faces of kt = 0.5: 0.25·E
+    np.testing.assert_array_equal(img, np.broadcast_to(np.float32(0.25) * e, img.shape))
     side = doc([lamp, wall], mats, eye=(0, 0, 0), look=(-3, 0, 0), fov=20, size=9)
     assert not render_image(World(load_scene(side)), 4).any()  # the wall stays black
 
