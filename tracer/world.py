@@ -128,9 +128,14 @@ class World:
         self.emissive = bool((self.materials.emission > 0.0).any())
         self.radiosity: RadiositySolution | None = None
         self.gather: Gather | None = None
+        self.radiosity_counters: dict | None = None  # the solve's rays, kept out of the tiles'
         if scene.radiosity is not None:
             self.ambient = np.zeros(3)  # radiosity replaces the ambient term
-            self.attach_radiosity(solve(self) if radiosity is None else radiosity)
+            if radiosity is None:
+                radiosity = solve(self)
+                self.radiosity_counters = self.hits.counters.as_dict()
+                self.hits.counters.__init__()  # tiles count their own rays from zero
+            self.attach_radiosity(radiosity)
         self.extended = self.emissive or self.gather is not None
 
     def attach_radiosity(self, solution: RadiositySolution) -> None:

@@ -261,6 +261,7 @@ def test_whatever_the_tiling(mixed_world):
 
 def test_solution_is_plain_data_and_deterministic(mixed_world):
     sol = mixed_world.radiosity
+    assert mixed_world.radiosity_counters["embree_rays"] > 0  # the solve's rays, kept apart
     back = RadiositySolution.from_bytes(sol.to_bytes())
     for name, arr in sol.as_dict().items():
         np.testing.assert_array_equal(getattr(back, name), arr)
