@@ -20,6 +20,7 @@ import numpy as np
 
 from . import shading
 from .native.trace import TraceTable
+from .radiosity_gather import extension_light
 from .spawn import spawn
 from .surfaces import surfaces
 from .vec import dot, normalize, take
@@ -49,11 +50,11 @@ def trace(
     and below; a kt ray that total internal reflection turns back counts as refracted).
     `min_weight` overrides the scene's ``image.min_weight`` (adaptive depth, module docstring).
     The depth loop runs in the compiled kernel (tracer/native/trace.c), bit for bit
-    trace_arrays, except while the hits stage records its rays (bench/floor.py): then as
-    trace_arrays itself."""
+    trace_arrays, except while the hits stage records its rays (bench/floor.py) and in a scene
+    with emission or radiosity (the kernel has neither): then as trace_arrays itself."""
     if min_weight is None:
         min_weight = float(world.scene.image.min_weight)
-    if world.hits.record is not None:
+    if world.hits.record is not None or world.extended:
         return trace_arrays(world, o, d, stats, min_weight)
     return world.hits.trace(shading.shading_table(world), trace_table(world), o, d, min_weight,
                             stats)  # fmt: skip
@@ -70,10 +71,11 @@ def trace_camera(
 ) -> np.ndarray:
     """Radiance (k·spp, 3) float64 of the camera's rays through offsets (sx, sy) (k, spp) in
     pixels (rows, cols) (k,), pixel by pixel: trace() of world.camera.directions from its eye,
-    the rays made in the kernel (tracer/native/camera.c) unless the hits stage records."""
+    the rays made in the kernel (tracer/native/camera.c) unless the hits stage records or the
+    scene has emission or radiosity (trace_arrays)."""
     if min_weight is None:
         min_weight = float(world.scene.image.min_weight)
-    if world.hits.record is not None:
+    if world.hits.record is not None or world.extended:
         spp = sx.shape[1]
         dirs = world.camera.directions(np.repeat(rows, spp), np.repeat(cols, spp), sx.ravel(),
                                        sy.ravel())  # fmt: skip
@@ -136,6 +138,8 @@ def trace_arrays(world: World, o: np.ndarray, d: np.ndarray, stats: dict,
         color = shading.surface_color(world, s.mat, s.p)
         w, srow = weight.take(rows), sample.take(rows)
         _accumulate(out, srow, w[:, None] * shading.local(world, s, nf, dh, color, stats))
+        if world.extended:  # emission, radiosity (scene-v1 extensions; off in v1 scenes)
+            _accumulate(out, srow, w[:, None] * extension_light(world, s, hits, rows, dh, color))
         if depth == world.max_depth:
             break
         kr, kt = mats.kr.take(s.mat), mats.kt.take(s.mat)
