@@ -35,6 +35,11 @@ class Job(BaseModel):
                        "progressive)")  # fmt: skip
     passes: int = Field(1, description="passes planned; fewer when every tile settles early")
     finishing: bool = Field(False, description="asked to end after its current pass")
+    prepass_s: float | None = Field(
+        None,
+        description="seconds of the job's first task, once per job: the radiosity "
+        "solution of a scene with `radiosity`, and the tiles' cost probe (null: none ran)",
+    )
     created_at: str | None
     started_at: str | None
     finished_at: str | None
@@ -236,6 +241,7 @@ def job_view(rec: dict[str, Any], now: float | None = None,
         "pass": rec.get("pass", 1),
         "passes": rec.get("passes", 1),
         "finishing": bool(rec.get("finishing")),
+        "prepass_s": rec.get("prepass_s") or None,
         "created_at": iso(rec["created_at"]),
         "started_at": iso(rec["started_at"]),
         "finished_at": iso(rec["finished_at"]),

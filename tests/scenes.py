@@ -202,3 +202,14 @@ def tracer_offsets(doc: dict):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(ref.Scene, "offset_of", offset_of)
         yield
+
+
+def radiosity_scene(width: int = 48, height: int = 36) -> dict:
+    """feature_scene with an emissive sphere and a coarse radiosity block (175 patches, a solve
+    of ~0.1 s): every surface type takes part."""
+    doc = feature_scene(width, height)
+    doc["radiosity"] = {"patch_size": 0.8, "bounces": 2}
+    doc["materials"]["lamp"] = {"color": [1, 1, 1], "kd": 0.5, "emission": [2, 2, 2]}
+    doc["objects"].append({"type": "sphere", "center": [0, 3, -1], "radius": 0.3,
+                           "material": "lamp"})  # fmt: skip
+    return doc

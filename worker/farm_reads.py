@@ -9,6 +9,7 @@ from .keys import (
     GROUP,
     K_DEAD,
     K_EVENTS,
+    K_FINISHED,
     K_STATS,
     k_done,
     k_events,
@@ -44,6 +45,11 @@ class FarmReads:
 
     def committed_count(self, job: str) -> int:
         return int(self.r.scard(k_done(job)))
+
+    def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
+        """Up to `limit` jobs that finished before the given time (epoch s), oldest first."""
+        ids = self.r.zrangebyscore(K_FINISHED, "-inf", int(finished_before_s * 1000), 0, limit)
+        return [_s(j) for j in ids]
 
     def stats(self) -> dict[str, float]:
         return {_s(k): float(v) for k, v in self.r.hgetall(K_STATS).items()}

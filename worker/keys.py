@@ -124,6 +124,12 @@ def k_settled(job: str) -> str:
     return f"rf:job:{job}:settled"
 
 
+def k_prepass(job: str) -> str:
+    """A job's prepass results, computed once by one worker and read by every other: the
+    radiosity solution (tracer/radiosity.py's bytes), keyed by what it is."""
+    return f"rf:job:{job}:prepass"
+
+
 def k_cost(job: str) -> str:
     """Each queued tile's predicted cost (the probe's or the pass before's): the schedule and
     the ETA's."""

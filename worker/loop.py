@@ -199,7 +199,7 @@ class Worker:
         _fault_hook(tile)
         start = time.perf_counter()
         try:
-            world = self.scenes.get(tile.scene)
+            world = self.scenes.get(tile.scene, tile.job, tile.prepass)
         except redis.RedisError:
             raise
         except Exception as exc:  # the scene does not build: its job fails, once
@@ -211,9 +211,8 @@ class Worker:
             return "failed"
         try:
             _raise_hook(tile)
-            if tile.tile == PROBE:  # the job's cost probe: its tiles, queued by cost
-                costs = probe_costs(world, tile_grid(tile.x1, tile.y1, self.q.tile_size(tile)))
-                self.q.end_probe(tile, self.id, costs.tolist())
+            if tile.tile == PROBE:  # the job's prepass: its tiles, queued by cost
+                self._prepass(world, tile, start)
                 with self._lock:
                     self.current = None
                 return "probed"
@@ -256,6 +255,17 @@ class Worker:
         else:
             log.info("job %s tile %d: result %s, discarded", tile.job, tile.tile, outcome)
         return outcome
+
+    def _prepass(self, world, tile: Tile, start: float) -> None:
+        """A job's first task (worker/schedule.py): the World's own per-job results (its
+        radiosity solution, solved when this worker built it) stored once for every worker,
+        each tile's cost estimated (tracer/cost.py), the tiles queued most expensive first."""
+        costs = probe_costs(world, tile_grid(tile.x1, tile.y1, self.q.tile_size(tile)))
+        data = {"radiosity": world.radiosity.to_bytes()} if world.radiosity is not None else {}
+        digest = self.q.put_prepass(tile.job, data, time.perf_counter() - start)
+        if digest:
+            self.scenes.keep(tile.scene, digest, world)
+        self.q.end_probe(tile, self.id, costs.tolist())
 
     def _render_pass(self, world, tile: Tile, stats: dict, start: float):
         """A progressive job's tile: its pass from the state the pass before left in Redis.

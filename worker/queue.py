@@ -50,6 +50,7 @@ from .keys import (
     k_owner_jobs,
     k_owner_live,
     k_pixels,
+    k_prepass,
     k_scan,
     k_scene,
     k_scene_jobs,
@@ -99,15 +100,16 @@ FINISHED = (Status.DONE, Status.FAILED, Status.CANCELLED)
 JOB_FIELDS = (
     "id name status tiles_total tiles_done created_at started_at finished_at error scene "
     "width height tile_size priority revision rays worker_seconds spp max_depth owner "
-    "progressive pass passes finishing probe adaptive max_spp"
+    "progressive pass passes finishing probe adaptive max_spp prepass"
 ).split()
 JOB_INTS = (
     "tiles_total tiles_done width height tile_size priority revision rays spp max_depth "
     "progressive finishing adaptive max_spp"
 ).split()
 # the cost model's fields (worker/schedule.py, service/views.py's ETA), floats
-COST_FIELDS = ("cost_total", "cost_done", "pass_seconds", "pass_next", "pass_started_at")
-TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene", "pass", "prog")
+COST_FIELDS = ("cost_total", "cost_done", "pass_seconds", "pass_next", "pass_started_at",
+               "prepass_s")  # fmt: skip
+TILE_FIELDS = ("job", "rev", "tile", "x0", "y0", "x1", "y1", "scene", "pass", "prog", "pre")
 PROBE = -1  # the tile index of a job's cost probe (worker/schedule.py)
 
 
@@ -139,6 +141,7 @@ class Tile:
     deliveries: int = 1
     pass_no: int = 1  # the pass it renders (a progressive job's; 0: the cost probe)
     progressive: bool = False  # a progressive job's: it carries its state from pass to pass
+    prepass: str = ""  # the digest of its job's prepass results ("": the scene needs none)
 
     @property
     def rect(self) -> tuple[int, int, int, int]:
@@ -150,7 +153,7 @@ class Tile:
         return cls(
             f["job"], int(f["rev"]), int(f["tile"]), int(f["x0"]), int(f["y0"]), int(f["x1"]),
             int(f["y1"]), f["scene"], _s(entry), deliveries, int(f.get("pass") or 1),
-            f.get("prog") == "1",
+            f.get("prog") == "1", f.get("pre", ""),
         )  # fmt: skip
 
 
@@ -230,17 +233,20 @@ class Queue(FarmReads, Schedule):
         probe: bool = False,
         adaptive: bool = False,
         max_spp: int = 0,
+        prepass: bool = False,
     ) -> str:
         """Queue every tile of a new job; the scene must be stored. The tiles go in batches of
         CREATE_BATCH (no one transaction holds Redis for a huge job), then the record and the
         listings at once (MULTI/EXEC): no worker or listing sees the job before it is whole.
         `passes` > 0 makes it progressive (tracer/progressive.py: its first pass now, each later
         one queued by the assembler). `probe`: one task measures the tiles' costs first, and
-        queues them most expensive first (worker/schedule.py); else they go in row order."""
+        queues them most expensive first (worker/schedule.py); else they go in row order.
+        `prepass`: the scene needs per-job data first (its radiosity solution), which that task
+        computes too (any job, progressive or not, of any size)."""
         job = job_id or new_job_id()
         rects = tile_grid(width, height, tile_size)
         created = now_s()
-        probe = probe and not passes and len(rects) > 1
+        probe = prepass or (probe and not passes and len(rects) > 1)
         record = {
             "id": job, "name": name, "status": Status.QUEUED.value, "tiles_total": len(rects),
             "tiles_done": 0, "created_at": repr(created), "started_at": "", "finished_at": "",
@@ -354,13 +360,8 @@ class Queue(FarmReads, Schedule):
                 k_seen(job), K_JOBS, K_FINISHED, k_scene(scene), k_scene_jobs(scene),
                 k_owner_jobs(owner), k_owner_live(owner), k_tile_log(job),
                 k_errors(job), k_fails(job), k_blocked(job), k_state(job), k_spp(job),
-                k_settled(job), k_cost(job)]  # fmt: skip
+                k_settled(job), k_cost(job), k_prepass(job)]  # fmt: skip
         return bool(self._delete(keys=keys, args=[job, self.scene_grace_ms]))
-
-    def expired_jobs(self, finished_before_s: float, limit: int = 100) -> list[str]:
-        """Up to `limit` jobs that finished before the given time (epoch s), oldest first."""
-        ids = self.r.zrangebyscore(K_FINISHED, "-inf", int(finished_before_s * 1000), 0, limit)
-        return [_s(j) for j in ids]
 
     # -- workers: taking, renewing, committing ---------------------------------------------------
     def active_jobs(self, limit: int = 64) -> list[str]:

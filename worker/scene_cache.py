@@ -19,6 +19,7 @@ from collections import OrderedDict
 from pathlib import Path, PurePosixPath
 
 from tracer.loading import load_scene
+from tracer.radiosity import RadiositySolution
 from tracer.world import World
 
 from .queue import Queue
@@ -50,28 +51,48 @@ class SceneCache:
         self._lock = threading.Lock()  # the dict
         self._building: dict[str, threading.Lock] = {}  # one build of a scene at a time
 
-    def get(self, scene_hash: str) -> World:
+    def get(self, scene_hash: str, job: str = "", prepass: str = "") -> World:
+        """The scene's World; with `prepass` (a digest), built from job's prepass results
+        (worker/schedule.py: the radiosity solution one worker computed for the job), never
+        from a solution of its own."""
+        key = f"{scene_hash}:{prepass}" if prepass else scene_hash
         with self._lock:
-            world = self._cached(scene_hash)
+            world = self._cached(key)
             if world is not None:
                 return world
-            building = self._building.setdefault(scene_hash, threading.Lock())
+            building = self._building.setdefault(key, threading.Lock())
         with building:  # a second thread for the same scene waits here, then finds it built
             with self._lock:
-                world = self._cached(scene_hash)
+                world = self._cached(key)
             if world is not None:
                 return world
             start = time.perf_counter()
-            world = self._build(scene_hash)
+            world = self._build(scene_hash, self._prepass(job, prepass) if prepass else None)
             log.info("scene %s built in %.2f s", scene_hash[:12], time.perf_counter() - start)
-            with self._lock:
-                self._building.pop(scene_hash, None)
-                self.builds += 1
-                self._worlds[scene_hash] = world
-                while len(self._worlds) > self.capacity:
-                    old, _ = self._worlds.popitem(last=False)  # a thread may still render it
-                    shutil.rmtree(self._folder(old), ignore_errors=True)
+            self._keep(key, world)
             return world
+
+    def keep(self, scene_hash: str, prepass: str, world: World) -> None:
+        """Cache `world` (the prepass's own, its solution computed here) under the digest of
+        the results it stored: this worker renders the job's tiles without a second build."""
+        self._keep(f"{scene_hash}:{prepass}", world)
+
+    def _keep(self, key: str, world: World) -> None:
+        with self._lock:
+            self._building.pop(key, None)
+            self.builds += 1
+            self._worlds[key] = world
+            while len(self._worlds) > self.capacity:
+                old, _ = self._worlds.popitem(last=False)  # a thread may still render it
+                if not any(k.split(":")[0] == old.split(":")[0] for k in self._worlds):
+                    shutil.rmtree(self._folder(old.split(":")[0]), ignore_errors=True)
+
+    def _prepass(self, job: str, digest: str) -> RadiositySolution | None:
+        data = self.queue.get_prepass(job)
+        if data.get("digest", b"").decode() != digest:
+            raise ValueError(f"job {job}'s prepass results are not the ones its tiles name")
+        raw = data.get("radiosity")
+        return RadiositySolution.from_bytes(raw) if raw else None
 
     def _cached(self, scene_hash: str) -> World | None:
         world = self._worlds.get(scene_hash)
@@ -79,13 +100,13 @@ class SceneCache:
             self._worlds.move_to_end(scene_hash)
         return world
 
-    def _build(self, scene_hash: str) -> World:
+    def _build(self, scene_hash: str, radiosity: RadiositySolution | None = None) -> World:
         doc, assets = self.queue.get_scene(scene_hash)
         folder = self._folder(scene_hash)
         folder.mkdir(parents=True, exist_ok=True)
         try:
             write_assets(folder, assets)
-            world = World(load_scene(doc.encode(), base_dir=folder))
+            world = World(load_scene(doc.encode(), base_dir=folder), radiosity=radiosity)
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise

@@ -9,12 +9,16 @@ tile a worker gets next and when a progressive job's next pass starts.
 - Passes: each committed tile of a progressive job leaves its state and the predicted seconds
   of its next pass; when a pass's last tile is in, the assembler calls `start_next_pass`, which
   queues the tiles that still refine, most expensive first by those predictions.
+- The prepass: a scene that needs per-job data (its radiosity solution) gets the probe's task
+  whatever its size; that worker computes the data, stores it once (`put_prepass`, under its
+  digest, which the job's tiles carry) and every worker builds its World from those bytes.
 - The ETA (service/views.py) reads the job's cost_total and cost_done (the predicted costs of
   the pass's tiles, all and committed), pass_seconds and pass_next.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
 
 import numpy as np
@@ -28,6 +32,7 @@ from .keys import (
     k_events,
     k_job,
     k_pixels,
+    k_prepass,
     k_settled,
     k_spp,
     k_state,
@@ -65,6 +70,27 @@ class Schedule:
             args = [job, rev, scene, width, height, size, pass_no, prog, 1, batch]
             n += int(self._queue_tiles(keys=[k_tiles(job), k_job(job), K_EVENTS], args=args))
         return n
+
+    def put_prepass(self, job: str, data: dict[str, bytes], seconds: float) -> str:
+        """The prepass's results (name → bytes), once per job: stored under their digest, which
+        the job's tiles then carry (queue_tiles.lua), so every worker renders them with the same
+        bytes. Returns the digest ("" for no results: only the prepass's seconds are kept)."""
+        if not data:
+            self.r.hset(k_job(job), "prepass_s", repr(float(seconds)))
+            return ""
+        h = hashlib.sha256()
+        for name in sorted(data):
+            h.update(name.encode() + b"\0" + hashlib.sha256(data[name]).digest())
+        digest = h.hexdigest()[:32]
+        p = self.r.pipeline(transaction=True)
+        p.hset(k_prepass(job), mapping={**data, "digest": digest})
+        p.hset(k_job(job), mapping={"prepass": digest, "prepass_s": repr(float(seconds))})
+        p.execute()
+        return digest
+
+    def get_prepass(self, job: str) -> dict[str, bytes]:
+        """The job's prepass results (empty when there are none, or the job is gone)."""
+        return {_s(k): v for k, v in self.r.hgetall(k_prepass(job)).items()}
 
     def tile_size(self, tile) -> int:
         """The tile edge of the tile's job (the probe's task is the whole image)."""

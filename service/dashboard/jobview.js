@@ -359,6 +359,7 @@ export class JobView {
     setText($("#jv-rps", root), rate(this.rayRate(now)));
     setText($("#jv-rays", root), count(job.stats.rays));
     setText($("#jv-worker-s", root), duration(job.stats.worker_seconds));
+    setText($("#jv-prepass-s", root), job.prepass_s == null ? "none" : duration(job.prepass_s));
     setText($("#jv-submitted", root), localTime(ms(job.created_at)));
     const error = $("#jv-error", root);
     const why = !live && job.error ? job.error : ""; // a retried job's old error is history

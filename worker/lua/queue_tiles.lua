@@ -15,6 +15,9 @@ if check == '1' then
   end
 end
 width, height, size = tonumber(width), tonumber(height), tonumber(size)
+-- the digest of the job's prepass results (worker/schedule.py): the World its tiles need
+local pre = ''
+if check == '1' then pre = redis.call('HGET', job_key, 'prepass') or '' end
 local cols = math.ceil(width / size)
 local n = 0
 for s in string.gmatch(list, '[^,]+') do
@@ -25,7 +28,7 @@ for s in string.gmatch(list, '[^,]+') do
     x1, y1 = math.min(x0 + size, width), math.min(y0 + size, height)
   end
   redis.call('XADD', tiles, '*', 'job', job, 'rev', rev, 'tile', t, 'x0', x0, 'y0', y0,
-             'x1', x1, 'y1', y1, 'scene', scene, 'pass', pass, 'prog', prog)
+             'x1', x1, 'y1', y1, 'scene', scene, 'pass', pass, 'prog', prog, 'pre', pre)
   n = n + 1
 end
 if check == '1' and n > 0 then  -- idle workers wait on the farm's events: these wake them

@@ -22,6 +22,7 @@ local width = tonumber(redis.call('HGET', job_key, 'width'))
 local height = tonumber(redis.call('HGET', job_key, 'height'))
 local size = tonumber(redis.call('HGET', job_key, 'tile_size'))
 local scene = redis.call('HGET', job_key, 'scene')
+local pre = redis.call('HGET', job_key, 'prepass') or ''  -- the prepass results' digest
 if redis.call('HGET', job_key, 'probe') == 'pending' then
   -- the tiles are queued by the probe's worker, by cost; only the probe itself can be lost
   pcall(redis.call, 'XGROUP', 'CREATE', tiles, GROUP, '0', 'MKSTREAM')
@@ -75,7 +76,7 @@ if phase == 'tiles' and examined < budget then
       local y0 = math.floor(t / cols) * size
       redis.call('XADD', tiles, '*', 'job', job, 'rev', rev, 'tile', t, 'x0', x0, 'y0', y0,
                  'x1', math.min(x0 + size, width), 'y1', math.min(y0 + size, height),
-                 'scene', scene, 'pass', pass, 'prog', prog)
+                 'scene', scene, 'pass', pass, 'prog', prog, 'pre', pre)
       added = added + 1
     end
   end

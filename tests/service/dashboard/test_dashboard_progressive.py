@@ -23,7 +23,7 @@ from test_dashboard import (
     wait_job,
 )
 
-from scenes import feature_scene
+from scenes import feature_scene, radiosity_scene
 
 _missing = browser_missing()
 pytestmark = [
@@ -190,3 +190,20 @@ def test_good_enough_ends_a_slow_progressive_job_after_its_current_pass(
     expect(row.locator(".job-pass")).to_have_text(f"pass {done['pass']} of 12 · ended early")
     assert_shows_final_image(page, api, done, tmp_path)
     shot(page, "progressive-good-enough")
+
+
+def test_the_prepass_cost_is_shown_beside_the_tiles(page, api_server, api, workers, queue):
+    """A radiosity scene's job: its prepass (the solve, once per job) shows its seconds in the
+    job view, as the API has them; a job without one shows none."""
+    start_workers(workers, queue, 1)
+    job = submit(api, radiosity_scene(), name="lit by radiosity")
+    plain = submit(api, feature_scene(32, 24), name="plain")
+    done = wait_job(api, job["id"], lambda j: j["status"] == "done")
+    wait_job(api, plain["id"], lambda j: j["status"] == "done")
+    assert done["prepass_s"] is not None and done["prepass_s"] > 0
+    open_dashboard(page, api_server, f"#job/{job['id']}")
+    expect(page.locator("#jv-status")).to_have_text("done")
+    expect(page.locator("#jv-prepass-s")).to_have_text(f"{done['prepass_s']:.1f} s")
+    page.locator(f"#jobs tr[data-job='{plain['id']}']").click()
+    expect(page.locator("#job-view")).to_have_attribute("data-job", plain["id"])
+    expect(page.locator("#jv-prepass-s")).to_have_text("none")
