@@ -55,15 +55,21 @@ def decode_spp(data: bytes, rect: Rect | tuple[int, int, int, int]) -> np.ndarra
 
 def encode_state(state: Samples) -> bytes:
     """What a progressive tile's next pass needs besides its pixels and spp (b"": nothing, the
-    tile is finished)."""
+    tile is finished). After an adaptive tile's sample 0 the sums of squares are the sums
+    squared, bit for bit, and every pixel is live: neither is stored (the state's half and the
+    live list; rebuilt exactly by decode_state)."""
     if not state.live.size:
         return b""
-    t2 = None if state.total2 is None else np.ascontiguousarray(state.total2, "<f8").tobytes()
+    size = state.pixels.shape[0] * state.pixels.shape[1]
+    every = state.live.size == size and bool((state.live == np.arange(size)).all())
+    squares = state.total2 is not None and np.array_equal(state.total2, state.total * state.total)
+    t2 = None if state.total2 is None or squares else state.total2
     return msgpack.packb({
         "done": int(state.done),
-        "live": np.ascontiguousarray(state.live, "<i4").tobytes(),
+        "live": None if every else np.ascontiguousarray(state.live, "<i4").tobytes(),
         "total": np.ascontiguousarray(state.total, "<f8").tobytes(),
-        "total2": t2,
+        "total2": None if t2 is None else np.ascontiguousarray(t2, "<f8").tobytes(),
+        "squares": squares,
     }, use_bin_type=True)  # fmt: skip
 
 
@@ -74,9 +80,13 @@ def decode_state(state: bytes, pixels: bytes, spp: bytes,
     r = as_rect(rect)
     try:
         f = msgpack.unpackb(state, raw=False)
-        done, live = int(f["done"]), np.frombuffer(f["live"], "<i4").astype(np.int64)
+        done = int(f["done"])
+        live = (np.arange(r.size) if f["live"] is None
+                else np.frombuffer(f["live"], "<i4").astype(np.int64))  # fmt: skip
         total = np.frombuffer(f["total"], "<f8").reshape(-1, 3)
         total2 = None if f["total2"] is None else np.frombuffer(f["total2"], "<f8").reshape(-1, 3)
+        if f.get("squares"):
+            total2 = total * total
     except (ValueError, KeyError, TypeError, msgpack.UnpackException) as exc:
         raise ValueError(f"a progressive tile's state that does not decode ({exc})") from None
     if (

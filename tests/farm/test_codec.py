@@ -9,9 +9,15 @@ import struct
 import numpy as np
 import pytest
 
+from scenes import feature_scene
 from service.imaging import stitch
+from tracer.loading import load_scene
+from tracer.passes import pass_count
+from tracer.progressive import render_pass
 from tracer.tiles import Rect, tile_grid
-from worker.pixels import decode_pixels, encode_pixels
+from tracer.whitted import new_stats
+from tracer.world import World
+from worker.pixels import decode_pixels, decode_state, encode_pixels, encode_spp, encode_state
 from worker.queue import GROUP, WAKE_MAXLEN, k_tiles
 
 WIDTH, HEIGHT, SIZE = 50, 37, 16  # a 4 x 3 grid whose right column and bottom row are clipped
@@ -84,7 +90,11 @@ def test_stitch_names_the_tile_whose_payload_is_wrong():
 def _queued_rects(queue, job) -> dict[int, Rect]:
     out = {}
     for _entry, f in queue.r.xrange(k_tiles(job)):
-        f = {k.decode(): int(v) for k, v in f.items() if k.decode() not in ("job", "scene")}
+        f = {
+            k.decode(): int(v)
+            for k, v in f.items()
+            if k.decode() in ("tile", "x0", "y0", "x1", "y1")
+        }
         out[f["tile"]] = Rect(f["x0"], f["y0"], f["x1"], f["y1"])
     return out
 
@@ -119,3 +129,33 @@ def test_the_wake_list_keeps_wake_maxlen_jobs(queue):
     assert [j.decode() for j in queue.r.lrange("rf:assemble:wake", 0, -1)] == jobs[::-1][
         :WAKE_MAXLEN
     ]
+
+
+@pytest.mark.parametrize("image", [{"adaptive": {"min_spp": 4, "max_spp": 32, "threshold": 0.02}},
+                                   {"spp": 6}])  # fmt: skip
+def test_a_progressive_tiles_state_round_trips_bit_for_bit(image):
+    """Every pass's state through encode_state / decode_state (with the pixels and spp codecs)
+    is the same arrays, bit for bit, and the next pass from it the same pixels; after an adaptive
+    tile's sample 0 the sums of squares and the live list are not stored (rebuilt exactly)."""
+    doc = feature_scene(40, 30)
+    doc["image"].update(image)
+    world = World(load_scene(doc))
+    rect = Rect(8, 8, 24, 24)
+    state = None
+    for k in range(1, pass_count(world.scene.image) + 1):
+        if state is not None:
+            raw = encode_state(state)
+            again = decode_state(raw, encode_pixels(state.pixels, rect),
+                                 encode_spp(state.spp, rect), rect)  # fmt: skip
+            for name in ("live", "total", "total2", "pixels", "spp"):
+                a, b = getattr(state, name), getattr(again, name)
+                assert (a is None and b is None) or np.array_equal(a, b), (k, name)
+            if k == 2 and "adaptive" in image:  # only the sums: 256 pixels x 3 x 8 bytes
+                assert len(raw) < 256 * 24 + 100
+            ours = render_pass(world, rect, k, again, new_stats())
+            theirs = render_pass(world, rect, k, state, new_stats())
+            assert np.array_equal(ours.pixels, theirs.pixels)
+            state = theirs
+        else:
+            state = render_pass(world, rect, k, None, new_stats())
+    assert encode_state(state) == b""  # the last pass leaves nothing to carry
