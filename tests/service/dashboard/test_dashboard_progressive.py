@@ -108,10 +108,16 @@ def test_a_progressive_job_from_the_form_shows_its_passes_to_the_plain_jobs_imag
     seen = page.evaluate("window.__passes")
     texts = [s["text"] for s in seen if s["text"]]
     shown = [t for i, t in enumerate(texts) if i == 0 or t != texts[i - 1]]
-    assert shown == [f"pass {k} of 5" for k in range(1, 6)], shown
+    # pass after pass, never back, from the first to the last; the page draws once a frame, and
+    # a pass that is over within one (a round that refines a few pixels, on a loaded machine)
+    # may go by unseen: the passes shown are an increasing run of 1..5 with both ends
+    numbers = [int(t.split()[1]) for t in shown]
+    assert shown == [f"pass {k} of 5" for k in numbers], shown
+    assert numbers == sorted(set(numbers)) and numbers[0] == 1 and numbers[-1] == 5, shown
+    assert len(numbers) >= 3, shown  # most passes take several frames
     grids = [s["grid"] for s in seen]
-    assert grids == sorted(grids) and set(grids) == {1, 2, 3, 4, 5}, grids
-    for k in (2, 3, 4, 5):  # each later pass's grid starts again and fills in (settled tiles too)
+    assert grids == sorted(grids) and {1, 5} <= set(grids), grids
+    for k in sorted(set(grids) - {1}):  # each later pass's grid starts again and fills in
         done = [s["done"] for s in seen if s["grid"] == k]
         assert done[0] < 108 and done == sorted(done), (k, done)
     assert (seen[-1]["grid"], seen[-1]["done"]) == (5, 108)
