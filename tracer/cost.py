@@ -1,10 +1,11 @@
 """What each tile will cost, estimated before it is rendered: a cheap probe of the image.
 
 A Whitted tile's time is close to proportional to the rays it traces (eye, shadow, reflected,
-refracted: the kernel's queries plus shading per hit), and those vary strongly across an image
-(sky is one ray a sample, a mirror sphere lit by two lights five or more). The probe traces a
-PROBE_GRID × PROBE_GRID grid of pixel centres in every tile (fewer in a tile that has fewer
-pixels) at the scene's own depth, and counts each tile's rays per probe ray; a tile's cost is that
+refracted: the kernel's queries plus shading per hit, each kind weighted by what it costs,
+RAY_WEIGHTS), and those vary strongly across an image (sky is one ray a sample, a mirror sphere
+lit by two lights five or more). The probe traces a PROBE_GRID × PROBE_GRID grid of pixel
+centres in every tile (fewer in a tile that has fewer pixels) at the scene's own depth, and
+counts each tile's weighted rays per probe ray; a tile's cost is that
 times its pixels times the samples a pixel takes (image.spp, or adaptive min_spp: a floor, the
 refinement is unknown before a pass). The farm schedules tiles most expensive first and reads
 its ETA from these numbers (worker/schedule.py, service/views.py); the image never depends on them.
@@ -19,6 +20,13 @@ from .whitted import RAY_KINDS, new_stats, trace
 from .world import World
 
 PROBE_GRID = 3  # probe rays per tile: at most PROBE_GRID²
+# what a ray of each kind costs, relative to an eye ray: fitted (least squares, per tile) on
+# the compiled kernel's tile times of two scenes (bench/schedule.py's gradient scene and the
+# seeds workload, 640x512, 300 and 80 tiles): a reflected or refracted ray cost 4-8 eye rays
+# (eye rays and their shadow rays go to Embree as packets of 8, later bounces one by one). With
+# these weights the ETA read at 25 % / 50 % of an LPT schedule's cost was off by +9/+12 % and
+# -15/-5 %, against +35/+52 % and +44/-3 % with every ray counted alike.
+RAY_WEIGHTS = {"eye": 1.0, "shadow": 1.0, "reflected": 6.0, "refracted": 6.0}
 PROBE_CALLS = 512  # trace calls at most: a bigger job's neighbouring tiles share one
 
 
@@ -50,7 +58,7 @@ def probe_costs(world: World, rects: list[Rect], grid: int = PROBE_GRID,
         orig = np.broadcast_to(world.camera.eye, dirs.shape).copy()
         stats = new_stats()
         trace(world, orig, dirs, stats)
-        per_ray = sum(stats[k] for k in RAY_KINDS) / rows.size
+        per_ray = sum(RAY_WEIGHTS[k] * stats[k] for k in RAY_KINDS) / rows.size
         for i, r in enumerate(rects[g : g + group]):
             out[g + i] = per_ray * r.size * spp
     return out

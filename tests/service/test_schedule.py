@@ -11,11 +11,12 @@ import pytest
 from api_client import TILE, decode_image, reference, submit, wait_status
 from farm_harness import ApiServer
 
-from scenes import feature_scene
+from scenes import feature_scene, one_scene
 from service.settings import Settings
-from tracer.cost import probe_costs, probe_points
+from tracer.cost import RAY_WEIGHTS, probe_costs, probe_points
 from tracer.loading import load_scene
 from tracer.tiles import Rect, tile_grid
+from tracer.whitted import RAY_KINDS, new_stats, trace
 from tracer.world import World
 from worker.keys import k_job, k_tiles
 from worker.queue import PROBE, Queue
@@ -99,3 +100,23 @@ def test_a_cancelled_jobs_probe_queues_nothing(api, redis_server):
     assert not queue.end_probe(probe, "prober", [1.0] * 12)
     assert not queue.r.exists(k_tiles(job))  # no stream came back for the cancelled job
     assert queue.r.hget(k_job(job), "probe") == b"pending"
+
+
+def test_probe_costs_weigh_each_kind_of_ray():
+    """A corner tile that sees only the background costs its pixels x spp eye rays (weight 1);
+    a tile on a mirror sphere costs what its probe rays traced, each kind at RAY_WEIGHTS."""
+    doc = one_scene([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": "m"}],
+                    {"m": {"color": [1, 1, 1], "kd": 0.5, "kr": 0.5}}, width=64, height=64,
+                    spp=4, max_depth=3)  # fmt: skip
+    world = World(load_scene(doc))
+    corner, centre = Rect(0, 0, 16, 16), Rect(24, 24, 40, 40)
+    costs = probe_costs(world, [corner, centre])
+    assert costs[0] == 16 * 16 * 4
+    rows, cols = probe_points(centre)
+    stats = new_stats()
+    half = np.full(rows.size, 0.5)
+    dirs = world.camera.directions(rows, cols, half, half)
+    trace(world, np.broadcast_to(world.camera.eye, dirs.shape).copy(), dirs, stats)
+    assert stats["reflected"] > 0 and stats["shadow"] > 0
+    per_ray = sum(RAY_WEIGHTS[k] * stats[k] for k in RAY_KINDS) / rows.size
+    assert costs[1] == per_ray * 16 * 16 * 4
