@@ -84,6 +84,13 @@ bench-scale: $(STAMP)
 # worker loop, tiles "rendered" as sleeps drawn from bench/data/seeds_tile_seconds.json) drive one
 # private redis-server; Redis CPU and commands per tile, makespan against the ideal, and how many
 # workers one Redis serves (bench/farm_sim.py; docs/benchmarks.md, docs/deploy.md). ~5 minutes.
+# Time to image (issue 15): a progressive job against the plain one (the whole frame's time,
+# bit-identity), and the cost probe's schedule and ETA against row order (docs/benchmarks.md).
+.PHONY: bench-time
+bench-time: $(STAMP)
+	$(BIN)/python bench/progressive.py --full --rounds 2
+	$(BIN)/python bench/schedule.py --width 1280 --height 960 --tile 64
+
 .PHONY: bench-sim
 bench-sim: $(STAMP)
 	$(BIN)/python bench/farm_sim.py --json bench/results/farm_sim.json

@@ -52,11 +52,15 @@ def run_job(base: str, auth: dict, srv, doc: dict, progressive: bool, out: Path)
                     timeout=120)  # fmt: skip
     out.write_bytes(img.content)
     created = iso(rec["created_at"])
-    ev = Queue(srv.client()).events(job, "0-0", block_ms=10)
+    q, ev, last = Queue(srv.client()), [], "0-0"
+    while batch := q.events(job, last, block_ms=10):  # 500 a read: every one, to the last
+        ev += batch
+        last = batch[-1][0]
     passes = [int(i.split("-")[0]) / 1000 - created for i, f in ev if f.get("type") == "pass"]
     return {"progressive": progressive, "status": rec["status"],
             "total_s": iso(rec["finished_at"]) - created, "pass_end_s": passes,
             "passes": rec["passes"], "rays": rec["stats"]["rays"],
+            "tasks": sum(1 for _, f in ev if f.get("type") == "tile"),
             "worker_seconds": rec["stats"]["worker_seconds"]}  # fmt: skip
 
 

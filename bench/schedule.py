@@ -93,7 +93,10 @@ def one_run(doc: dict, tile: int, workers: int, probe: bool, data: Path) -> dict
                            timeout=30).json()  # fmt: skip
         seconds = [t["seconds"] for t in detail["tiles"]]
         q = Queue(srv.client())
-        ev = q.events(job, "0-0", block_ms=10)
+        ev, last_id = [], "0-0"
+        while batch := q.events(job, last_id, block_ms=10):  # 500 a read: every one
+            ev += batch
+            last_id = batch[-1][0]
         tiles_from = q.job(job)["pass_started_at"]  # the probe's end (0: no probe)
         last = max(int(i.split("-")[0]) / 1000 for i, f in ev if f.get("type") == "tile")
     started = iso(rec["started_at"])
