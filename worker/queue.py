@@ -194,6 +194,7 @@ class Queue(FarmReads, Schedule):
         self._tilefail = Script(client, "tilefail")
         self._next_pass = Script(client, "next_pass")
         self._probe = Script(client, "probe")
+        self._started: set[str] = set()  # jobs whose start.lua this instance ran (take_new)
 
     @classmethod
     def from_url(cls, url: str, socket_timeout: float | None = None) -> Queue:
@@ -241,8 +242,7 @@ class Queue(FarmReads, Schedule):
         `passes` > 0 makes it progressive (tracer/progressive.py: its first pass now, each later
         one queued by the assembler). `probe`: one task measures the tiles' costs first, and
         queues them most expensive first (worker/schedule.py); else they go in row order.
-        `prepass`: the scene needs per-job data first (its radiosity solution), which that task
-        computes too (any job, progressive or not, of any size)."""
+        `prepass`: the scene needs per-job data first (its radiosity solution): that task too."""
         job = job_id or new_job_id()
         rects = tile_grid(width, height, tile_size)
         created = now_s()
@@ -383,8 +383,11 @@ class Queue(FarmReads, Schedule):
                 continue
             for _stream, entries in res or []:
                 for entry, fields in entries:
-                    self._start(keys=[k_job(job), k_events(job), K_EVENTS],
-                                args=[job, repr(now_s())])  # fmt: skip
+                    if job not in self._started:  # started: only a commit may flip it again
+                        self._start(keys=[k_job(job), k_events(job), K_EVENTS],
+                                    args=[job, repr(now_s())])  # fmt: skip
+                        self._started = set() if len(self._started) > 9999 else self._started
+                        self._started.add(job)
                     return Tile.from_entry(entry, fields)
         return None
 
