@@ -65,7 +65,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=int, default=96)
     ap.add_argument("--ref-patch", type=float, default=0.06)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--chart", type=Path, help="draw error against time into this PNG")
+    ap.add_argument("--from-json", type=Path, help="chart an earlier run's --json, run nothing")
     args = ap.parse_args(argv)
+    if args.from_json:
+        chart(json.loads(args.from_json.read_text()), args.chart or Path("radiosity.png"))
+        return 0
     scene = load_scene(SCENE).with_image(width=args.size, height=args.size)
     radiosity.MAX_PAIRS = 1e8  # the reference's patch size as asked (400 MB of form factors)
     rows = []
@@ -88,7 +93,44 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(rows, indent=1))
+    if args.chart:
+        chart(rows, args.chart)
     return 0
+
+
+def chart(rows: list[dict], path: Path) -> None:
+    """RMSE against time (the solve and the render, one process), log-log: the patch sizes at 8
+    bounces and the bounces at patch 0.1, each against its reference, and the Whitted render's
+    ambient term (what radiosity replaces) against the fine solution."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for prefix, colour, label in (("patch", "tab:blue", "patch size (8 bounces)"),
+                                  ("bounces", "tab:orange", "bounces (patch 0.1)")):  # fmt: skip
+        pts = [r for r in rows if r["case"].startswith(prefix) and r.get("rmse")]
+        t = [r.get("solve_s", 0.0) + r["render_s"] for r in pts]
+        ax.plot(t, [r["rmse"] for r in pts], marker="o", color=colour, ms=4, lw=1, label=label)
+        for x, r in zip(t, pts, strict=True):
+            ax.annotate(r["case"].split()[1], (x, r["rmse"]), fontsize=7, xytext=(3, 3),
+                        textcoords="offset points")  # fmt: skip
+    amb = next((r for r in rows if r["case"].startswith("whitted")), None)
+    if amb is not None:
+        ax.axhline(amb["rmse"], color="grey", ls="--", lw=0.8)
+        ax.plot([amb["render_s"]], [amb["rmse"]], marker="s", color="grey", ms=5,
+                label="Whitted, ambient term (no radiosity)")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("solve + render time (s, one process)")
+    ax.set_ylabel("RMSE (linear RGB) against the reference")
+    ax.set_title("radiosity_room.json, 96x96: error against time", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=72)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
