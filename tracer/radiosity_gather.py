@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .caustics import caustic_light
 from .hits import PLANE
 from .radiosity import RadiositySolution
 from .radiosity_patches import PLANE_MARGIN
@@ -107,9 +108,12 @@ def plane_fallback(gather: Gather, p: np.ndarray, point: np.ndarray, normal: np.
 
 def extension_light(world, s, hits, rows: np.ndarray, d: np.ndarray, color: np.ndarray):
     """What the extensions add to the local term of hits `rows` (k, 3): the material's emission,
-    and with radiosity kd·C·H at the hit (the ambient term is already zero: tracer/world.py)."""
+    with caustics kd·C·E of the photon map (tracer/caustics.py), and with radiosity kd·C·H at
+    the hit (the ambient term is already zero: tracer/world.py)."""
     mats = world.materials
     out = mats.emission[s.mat] if world.emissive else np.zeros((len(rows), 3))
+    if world.caustics_lookup is not None:  # caustics: tracer/caustics.py
+        out = out + caustic_light(world, s, rows, d, color)
     g = world.gather
     if g is None:
         return out

@@ -63,6 +63,7 @@ from .scene_objects import (
 __all__ = [
     "FORMAT",
     "Camera",
+    "Caustics",
     "Checker",
     "Cone",
     "Image",
@@ -243,6 +244,25 @@ class Radiosity(BaseModel):
         return data
 
 
+class Caustics(BaseModel):
+    """Light focused by mirrors and glass onto diffuse surfaces (scene-v1 extension,
+    tracer/caustics.py): ``photons`` shot from the point lights toward the specular objects, their
+    density estimated within ``radius`` (scene units; default none: 1/100 of the largest side of
+    the scene's bounding box)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    photons: Annotated[Int, Field(ge=1)] = 100_000
+    radius: PositiveFloat | None = None
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        data = handler(self)
+        if self.radius is None:
+            data.pop("radius", None)
+        return data
+
+
 class Scene(BaseModel):
     """A whole scene-v1 document. ``base_dir`` (not part of the document) resolves mesh paths."""
 
@@ -257,6 +277,7 @@ class Scene(BaseModel):
     materials: dict[Annotated[str, Field(min_length=1)], Material]
     objects: Objects
     radiosity: Radiosity | None = None  # extension: left out of the dump when absent
+    caustics: Caustics | None = None  # extension: left out of the dump when absent
 
     _base_dir: Path | None = PrivateAttr(default=None)
 
@@ -279,6 +300,8 @@ class Scene(BaseModel):
         data = handler(self)
         if self.radiosity is None:
             data.pop("radiosity", None)
+        if self.caustics is None:
+            data.pop("caustics", None)
         return data
 
     @property

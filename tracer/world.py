@@ -21,11 +21,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import Camera
+from .caustics import build as build_photon_map
 from .geometry.polygon import Polygons, convex_mask, newell_normals
 from .hits import Primitives
 from .loaders.meshes import object_arrays
 from .native.hits import NativeHits
 from .object_table import CONE, POLYGON, SPHERE
+from .photon_map import Lookup, PhotonMap
 from .radiosity import RadiositySolution, solve
 from .radiosity_gather import Gather
 from .scene import Scene
@@ -95,9 +97,11 @@ class Materials:
 class World:
     """The prepared scene. Build once per process; render any number of tiles from it."""
 
-    def __init__(self, scene: Scene, radiosity: RadiositySolution | None = None):
+    def __init__(self, scene: Scene, radiosity: RadiositySolution | None = None,
+                 caustics: PhotonMap | None = None):  # fmt: skip
         """`radiosity`: the scene's radiosity solution (tracer/radiosity.py's solve), computed
-        here when the scene has ``radiosity`` and none is given (ignored when it has not)."""
+        here when the scene has ``radiosity`` and none is given (ignored when it has not).
+        `caustics`: the scene's photon map (tracer/caustics.py's build), likewise."""
         self.scene = scene
         img = scene.image
         self.width, self.height = img.width, img.height
@@ -136,7 +140,20 @@ class World:
                 self.radiosity_counters = self.hits.counters.as_dict()
                 self.hits.counters.__init__()  # tiles count their own rays from zero
             self.attach_radiosity(radiosity)
-        self.extended = self.emissive or self.gather is not None
+        self.photon_map: PhotonMap | None = None
+        self.caustics_lookup: Lookup | None = None  # None also when the map has no photons
+        self.caustics_counters: dict | None = None  # the photon rays, kept out of the tiles'
+        if scene.caustics is not None:
+            if caustics is None:
+                saved = self.hits.counters.as_dict()
+                caustics = build_photon_map(self)
+                self.caustics_counters = {k: v - saved[k] for k, v in
+                                          self.hits.counters.as_dict().items()}  # fmt: skip
+                for k, v in saved.items():
+                    setattr(self.hits.counters, k, v)
+            self.attach_caustics(caustics)
+        self.extended = self.emissive or self.gather is not None or (
+            self.caustics_lookup is not None)  # fmt: skip
 
     def attach_radiosity(self, solution: RadiositySolution) -> None:
         """Use `solution` (this scene's, e.g. computed once by the farm and shipped as bytes)."""
@@ -144,6 +161,17 @@ class World:
             raise ValueError("the scene has no radiosity block")
         self.radiosity = solution
         self.gather = Gather(solution)
+
+    def attach_caustics(self, photon_map: PhotonMap) -> None:
+        """Use `photon_map` (this scene's, e.g. built once by the farm and shipped as bytes). An
+        empty map adds nothing: the scene then renders exactly as without ``caustics``."""
+        if self.scene.caustics is None:
+            raise ValueError("the scene has no caustics block")
+        self.photon_map = photon_map
+        self.caustics_lookup = Lookup(photon_map) if len(photon_map) else None
+        if hasattr(self, "extended"):
+            self.extended = self.emissive or self.gather is not None or (
+                self.caustics_lookup is not None)  # fmt: skip
 
     # -- normalised space ---------------------------------------------------------------------
     def to_local(self, x: np.ndarray) -> np.ndarray:

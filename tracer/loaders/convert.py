@@ -157,6 +157,8 @@ def scene_to_nff(
             problems.append((f"image.{field}", f"NFF has no {what}; got {value} (not {default})"))
     if sc.radiosity is not None:
         problems.append(("radiosity", "NFF has no radiosity (Whitted only: it is dropped)"))
+    if sc.caustics is not None:
+        problems.append(("caustics", "NFF has no caustics (Whitted only: they are dropped)"))
     if tuple(sc.ambient) != (1.0, 1.0, 1.0):
         problems.append(("ambient", f"NFF's ambient is white, got {list(sc.ambient)}"))
 
