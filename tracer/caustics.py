@@ -5,9 +5,11 @@ specular objects only (kr > 0 or kt > 0), follow the Whitted rules through them 
 kt child at every specular hit, Snell's law, total internal reflection along the reflected
 direction, at most ``image.max_depth`` specular steps, children lighter than ``image.min_weight``
 dropped as the eye rays' are, and paths whose Π k falls below ROULETTE = 0.25 carried on by
-Russian roulette: with probability Π k / 0.25, then at weight 0.25, so unbiased), and are stored where they land on a diffuse surface (kd > 0) after
-at least one specular step (tracer/photon_map.py). A scene without a specular surface, a diffuse
-surface or a light traces none: its map is empty and it renders exactly as without the block.
+Russian roulette: with probability Π k / 0.25, then at weight 0.25, so unbiased), and are
+stored where they land on a diffuse surface (kd > 0) after at least one specular step
+(tracer/photon_map.py). A scene without a specular surface, a diffuse surface or a light traces
+none; one whose specular objects no light reaches traces one generation (aimed at them, stopped
+short) and stores none. Either way its map is empty and it renders exactly as without the block.
 
 Aiming. For each light, every specular group (a sphere, a cone, a non-convex polygon; the
 triangles of one material; any specular plane: the whole sphere) is bounded by a sphere, which the
@@ -167,12 +169,13 @@ def _emit(world, n_total: int, rng: np.random.Generator):
 
 
 def needed(world) -> bool:
-    """Whether any photon could be stored: a light, a specular and a diffuse material in use."""
+    """Whether any photon could be stored: a light, a specular and a diffuse material in use,
+    and max_depth ≥ 1."""
     m, p = world.materials, world.prims
     used = np.concatenate([p.plane_mat, p.tri_mat, p.sph_mat, p.cone_mat, p.poly_mat])
     used = used.astype(np.int64)
-    if not len(world.light_pos) or not len(used):
-        return False
+    if not len(world.light_pos) or not len(used) or world.max_depth < 1:
+        return False  # (max_depth 0: no specular step, no photon)
     spec = ((m.kr > 0.0) | (m.kt > 0.0))[used]
     return bool(spec.any() and (m.kd[used] > 0.0).any())
 

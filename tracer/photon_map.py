@@ -8,8 +8,8 @@ photon within `radius` (3-d distance) of the point whose side's normal is within
 point's own side counts with weight 1, over the disc's area π r².
 
 Photons are found through a hash grid of cell r: a point looks in the (at most 3 × 3 × 3) cells
-its ball touches. Sums run per point over its pairs in a fixed order (cells in order, photons in their
-sorted order), never split across calls: the image does not depend on the tiling.
+its ball touches. Sums run per point over its pairs in a fixed order (cells in order, photons in
+their sorted order), never split across calls: the image does not depend on the tiling.
 """
 
 from __future__ import annotations
@@ -68,9 +68,10 @@ class Lookup:
         self.cell = self.r
         keys = _keys(np.floor(pm.position / self.cell).astype(np.int64))
         order = np.argsort(keys, kind="stable")
-        self.position = pm.position[order].astype(np.float64)
-        self.normal = pm.normal[order].astype(np.float64)
-        self.power = pm.power[order].astype(np.float64)
+        # component by component (1-d takes are the fastest gathers), in the grid's order
+        self.xyz = [np.ascontiguousarray(pm.position[order, c], np.float64) for c in range(3)]
+        self.nrm = [np.ascontiguousarray(pm.normal[order, c], np.float64) for c in range(3)]
+        self.pow = [np.ascontiguousarray(pm.power[order, c], np.float64) for c in range(3)]
         self.ukeys, self.start, self.count = np.unique(keys[order], return_index=True,
                                                        return_counts=True)  # fmt: skip
         self.area = np.pi * self.r * self.r
@@ -107,11 +108,17 @@ class Lookup:
         first = np.cumsum(flat) - flat
         photon = np.repeat(self.start[pos.ravel()] - first, flat) + np.arange(total)
         query = np.repeat(np.repeat(np.arange(k), len(CORNERS)), flat)
-        d = self.position[photon] - p[query]
-        d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
-        a, b = self.normal[photon], n[query]
-        agree = a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
-        w = ((d2 <= self.r * self.r) & (agree > NORMAL_MIN)).astype(np.float64)
-        pw = self.power[photon]
-        out = np.stack([np.bincount(query, w * pw[:, c], minlength=k) for c in range(3)], 1)
+        d2 = np.zeros(total)
+        for c in range(3):
+            dc = self.xyz[c].take(photon) - p[:, c].take(query)
+            d2 += dc * dc
+        inside = np.flatnonzero(d2 <= self.r * self.r)  # the ball first: about π/9 of the pairs
+        photon, query = photon.take(inside), query.take(inside)
+        agree = self.nrm[0].take(photon) * n[:, 0].take(query)
+        agree += self.nrm[1].take(photon) * n[:, 1].take(query)
+        agree += self.nrm[2].take(photon) * n[:, 2].take(query)
+        keep = np.flatnonzero(agree > NORMAL_MIN)
+        photon, query = photon.take(keep), query.take(keep)
+        out = np.stack([np.bincount(query, self.pow[c].take(photon), minlength=k)
+                        for c in range(3)], 1)  # fmt: skip
         return out / self.area

@@ -71,30 +71,30 @@ MIRROR_POINTS = np.array([[x, 0.0, z] for x in (-1.5, -0.75, 0.0, 0.75, 1.4)
                           for z in (-0.4, 0.0, 0.5)])  # fmt: skip
 
 
-def mirror_doc(photons, radius=0.1, seed=0, **kw):
+def mirror_doc(photons, radius=0.1, seed=0, kr=KR, **kw):
     return doc([quad(0, -2, 1.9, -2, 2, "floor"), quad(1, 0, 2.4, -1, 1, "mirror")],
                {"floor": {"kd": 0.8, "ka": 0, "color": [0.5, 1, 1]},
-                "mirror": {"kd": 0, "ka": 0, "kr": KR}},
+                "mirror": {"kd": 0, "ka": 0, "kr": kr}},
                [{"type": "point", "position": [3, -0.5, 0], "color": COLOUR.tolist()}],
                {"photons": photons, "radius": radius}, seed=seed, **kw)  # fmt: skip
 
 
-def image_light(points):
+def image_light(points, kr=KR):
     """kr × cos θ of the mirror image light (no fall-off), where its ray crosses the mirror."""
     v = IMAGE - points
     cos = v[:, 1] / np.linalg.norm(v, axis=1)
     s = (1.0 - points[:, 1]) / v[:, 1]  # where the ray crosses y = 1
     x, z = points[:, 0] + s * v[:, 0], points[:, 2] + s * v[:, 2]
     inside = (x >= 0) & (x <= 2.4) & (z >= -1) & (z <= 1)
-    return np.where(inside, KR * cos, 0.0)
+    return np.where(inside, kr * cos, 0.0)
 
 
-def mirror_error(photons, seed=0):
-    world = World(load_scene(mirror_doc(photons, seed=seed)))
-    ref = disc_mean(image_light, MIRROR_POINTS, 0.1)
+def mirror_error(photons, seed=0, kr=KR):
+    world = World(load_scene(mirror_doc(photons, seed=seed, kr=kr)))
+    ref = disc_mean(lambda q: image_light(q, kr), MIRROR_POINTS, 0.1)
     e = estimate(world, MIRROR_POINTS)
     np.testing.assert_allclose(e / COLOUR, np.repeat(e[:, :1], 3, axis=1), rtol=1e-12)
-    return np.abs(e[:, 0] / ref - 1.0)
+    return e[:, 0] / ref - 1.0  # signed
 
 
 def test_mirror_is_a_point_light_at_the_image():
@@ -107,9 +107,18 @@ def test_mirror_is_a_point_light_at_the_image():
     light's (every photon carries colour × a scalar)."""
     errs = [mirror_error(n) for n in (20_000, 80_000, 320_000)]
     for err, tol in zip(errs, (0.25, 0.12, 0.05), strict=True):
-        assert err.max() < tol
+        assert np.abs(err).max() < tol
     rms = [np.sqrt((e**2).mean()) for e in errs]
     assert rms[1] < rms[0] / 1.5 and rms[2] < rms[1] / 1.5
+
+
+def test_weak_mirror_by_russian_roulette():
+    """kr = 0.1 is below tracer/caustics.py's ROULETTE (0.25): 40 % of the photons go on, each
+    at 0.25. Unbiased but noisier (the survivors are random, not stratified). Measured (seed 0)
+    RMS / mean relative error 0.198 / −0.036 at 80k, 0.114 / −0.035 at 320k, 0.036 / −0.009 at
+    1.28M photons shot. Held at 1.28M: RMS below 0.06, |mean| below 0.03."""
+    err = mirror_error(1_280_000, kr=0.1)
+    assert np.sqrt((err**2).mean()) < 0.06 and abs(err.mean()) < 0.03
 
 
 def test_mirror_outline_and_render():
