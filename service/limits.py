@@ -23,6 +23,7 @@ JOB_LIMITS = (
     "max_live_jobs",
     "max_farm_jobs",
     "max_progressive_pixels",
+    "max_photons",
 )
 UPLOAD_LIMITS = ("max_upload_bytes", "max_unpacked_bytes", "max_zip_entries")
 TIMEOUTS = ("header_timeout_s", "body_timeout_s")
@@ -58,6 +59,9 @@ def check_cost(scene: Scene, tile_size: int, settings: Settings, progressive: bo
     if tiles > settings.max_tiles:
         raise _over("tile_size", "max_tiles", settings.max_tiles,
                     f"{tiles} tiles of {tile_size} pixels ({size})")  # fmt: skip
+    if scene.caustics is not None and scene.caustics.photons > settings.max_photons:
+        raise _over("caustics.photons", "max_photons", settings.max_photons,
+                    f"{scene.caustics.photons} photons")  # fmt: skip
     if progressive and pixels > settings.max_progressive_pixels:
         raise _over("progressive", "max_progressive_pixels", settings.max_progressive_pixels,
                     f"a progressive job of {size}")  # fmt: skip

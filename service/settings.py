@@ -34,6 +34,7 @@ ENV = {
     "RAYFARM_MAX_LIVE_JOBS": "max_live_jobs",
     "RAYFARM_MAX_FARM_JOBS": "max_farm_jobs",
     "RAYFARM_MAX_PROGRESSIVE_PIXELS": "max_progressive_pixels",
+    "RAYFARM_MAX_PHOTONS": "max_photons",
     "RAYFARM_HEADER_TIMEOUT_S": "header_timeout_s",
     "RAYFARM_BODY_TIMEOUT_S": "body_timeout_s",
     # authentication (service/auth.py, service/tokens.py)
@@ -81,6 +82,9 @@ class Settings(BaseModel):
     # (after pass 1 every pixel's float64 sum and sum of squares, and its sample count), so 4K
     # UHD is ~460 MB at worst
     max_progressive_pixels: int = Field(3840 * 2160, ge=1)
+    # caustics.photons: the photon map is built by one worker and stored in Redis for the job
+    # (36 bytes a stored photon: the 400k-photon demo's map is 9.9 MB)
+    max_photons: int = Field(4_000_000, ge=1)
     header_timeout_s: float = Field(10.0, gt=0)  # a request's head must arrive within this
     body_timeout_s: float = Field(30.0, gt=0)  # longest wait for the next chunk of a body
     # -- authentication: a token named "admin" with this value is made sure of at start (a

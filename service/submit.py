@@ -175,5 +175,5 @@ def submit_job(
         probe=tile_count(image.width, image.height, options.tile_size) >= settings.probe_tiles,
         adaptive=image.adaptive is not None,
         max_spp=image.adaptive.max_spp if image.adaptive is not None else image.spp,
-        prepass=checked.scene.radiosity is not None,
+        prepass=checked.scene.radiosity is not None or checked.scene.caustics is not None,
     )

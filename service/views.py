@@ -38,7 +38,8 @@ class Job(BaseModel):
     prepass_s: float | None = Field(
         None,
         description="seconds of the job's first task, once per job: the radiosity "
-        "solution of a scene with `radiosity`, and the tiles' cost probe (null: none ran)",
+        "solution of a scene with `radiosity`, the photon map of one with `caustics`, and the "
+        "tiles' cost probe (null: none ran)",
     )
     created_at: str | None
     started_at: str | None
@@ -143,7 +144,8 @@ class Limits(BaseModel):
         description="what one job may cost: max_pixels (width x height), max_tiles, max_spp "
         "(image.spp or image.adaptive.max_spp), max_depth, max_samples (pixels x samples), "
         "max_live_jobs (queued or rendering, per token name), max_farm_jobs (live, all users), "
-        "max_progressive_pixels (width x height of a progressive job)"
+        "max_progressive_pixels (width x height of a progressive job), max_photons "
+        "(caustics.photons)"
     )
     uploads: dict[str, int] = Field(
         description="max_upload_bytes (the body), max_unpacked_bytes (a zip), max_zip_entries"

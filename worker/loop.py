@@ -258,10 +258,15 @@ class Worker:
 
     def _prepass(self, world, tile: Tile, start: float) -> None:
         """A job's first task (worker/schedule.py): the World's own per-job results (its
-        radiosity solution, solved when this worker built it) stored once for every worker,
+        radiosity solution and photon map, made when this worker built it) stored once for every
+        worker,
         each tile's cost estimated (tracer/cost.py), the tiles queued most expensive first."""
         costs = probe_costs(world, tile_grid(tile.x1, tile.y1, self.q.tile_size(tile)))
-        data = {"radiosity": world.radiosity.to_bytes()} if world.radiosity is not None else {}
+        data = {}
+        if world.radiosity is not None:
+            data["radiosity"] = world.radiosity.to_bytes()
+        if world.photon_map is not None:
+            data["photons"] = world.photon_map.to_bytes()
         digest = self.q.put_prepass(tile.job, data, time.perf_counter() - start)
         if digest:
             self.scenes.keep(tile.scene, digest, world)

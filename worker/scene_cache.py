@@ -19,6 +19,7 @@ from collections import OrderedDict
 from pathlib import Path, PurePosixPath
 
 from tracer.loading import load_scene
+from tracer.photon_map import PhotonMap
 from tracer.radiosity import RadiositySolution
 from tracer.world import World
 
@@ -53,8 +54,8 @@ class SceneCache:
 
     def get(self, scene_hash: str, job: str = "", prepass: str = "") -> World:
         """The scene's World; with `prepass` (a digest), built from job's prepass results
-        (worker/schedule.py: the radiosity solution one worker computed for the job), never
-        from a solution of its own."""
+        (worker/schedule.py: the radiosity solution and photon map one worker computed for the
+        job), never from a solve or a map of its own."""
         key = f"{scene_hash}:{prepass}" if prepass else scene_hash
         with self._lock:
             world = self._cached(key)
@@ -67,7 +68,7 @@ class SceneCache:
             if world is not None:
                 return world
             start = time.perf_counter()
-            world = self._build(scene_hash, self._prepass(job, prepass) if prepass else None)
+            world = self._build(scene_hash, self._prepass(job, prepass) if prepass else {})
             log.info("scene %s built in %.2f s", scene_hash[:12], time.perf_counter() - start)
             self._keep(key, world)
             return world
@@ -87,12 +88,18 @@ class SceneCache:
                 if not any(k.split(":")[0] == old.split(":")[0] for k in self._worlds):
                     shutil.rmtree(self._folder(old.split(":")[0]), ignore_errors=True)
 
-    def _prepass(self, job: str, digest: str) -> RadiositySolution | None:
+    def _prepass(self, job: str, digest: str) -> dict:
+        """World's keyword arguments from the job's prepass results: its radiosity solution and
+        its photon map, as the worker that computed them stored them."""
         data = self.queue.get_prepass(job)
         if data.get("digest", b"").decode() != digest:
             raise ValueError(f"job {job}'s prepass results are not the ones its tiles name")
-        raw = data.get("radiosity")
-        return RadiositySolution.from_bytes(raw) if raw else None
+        out: dict = {}
+        if data.get("radiosity"):
+            out["radiosity"] = RadiositySolution.from_bytes(data["radiosity"])
+        if data.get("photons"):
+            out["caustics"] = PhotonMap.from_bytes(data["photons"])
+        return out
 
     def _cached(self, scene_hash: str) -> World | None:
         world = self._worlds.get(scene_hash)
@@ -100,13 +107,14 @@ class SceneCache:
             self._worlds.move_to_end(scene_hash)
         return world
 
-    def _build(self, scene_hash: str, radiosity: RadiositySolution | None = None) -> World:
+    def _build(self, scene_hash: str, given: dict) -> World:
+        """The scene's World; `given`: its prepass results (World's radiosity=, caustics=)."""
         doc, assets = self.queue.get_scene(scene_hash)
         folder = self._folder(scene_hash)
         folder.mkdir(parents=True, exist_ok=True)
         try:
             write_assets(folder, assets)
-            world = World(load_scene(doc.encode(), base_dir=folder), radiosity=radiosity)
+            world = World(load_scene(doc.encode(), base_dir=folder), **given)
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise

@@ -26,7 +26,8 @@ from worker.queue import k_pixels
 from worker.redis_server import free_port
 
 LIMITS = dict(max_pixels=64 * 48, max_tiles=12, max_spp=16, max_depth=8, max_samples=64 * 48 * 8,
-              max_live_jobs=3, max_farm_jobs=5, max_progressive_pixels=32 * 24)  # fmt: skip
+              max_live_jobs=3, max_farm_jobs=5, max_progressive_pixels=32 * 24,
+              max_photons=1000)  # fmt: skip
 BODY_TIMEOUT_S = 0.5
 
 
@@ -168,6 +169,17 @@ def test_a_progressive_job_over_its_pixel_limit_is_refused(api, redis_client):
     assert "a progressive job of width x height = 40 x 30 = 1200" in r.json()["detail"]
     assert snapshot(redis_client) == before
     assert api.post("/jobs", json=doc(32, 24), params={"progressive": "true"}).status_code == 201
+
+
+def test_a_photon_map_over_the_limit_is_refused(api, redis_client):
+    """The photon map is built once per job and kept in Redis: max_photons bounds it."""
+    before = snapshot(redis_client)
+    scene = doc(8, 8)
+    scene["caustics"] = {"photons": 1001, "radius": 0.1}
+    r = api.post("/jobs", json=scene)
+    assert r.status_code == 422 and (r.json()["limit"], r.json()["value"]) == ("max_photons", 1000)
+    assert r.json()["errors"][0]["loc"] == "caustics.photons"
+    assert snapshot(redis_client) == before
 
 
 def test_limits_endpoint_shows_the_settings(api):

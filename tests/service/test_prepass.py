@@ -1,20 +1,27 @@
-"""A job's prepass (worker/schedule.py, issue 16's "in the farm"): a scene with radiosity is
-solved once per job, by the worker that takes the job's first task; the solution goes to Redis as
-plain bytes under its digest, every tile names that digest, and every worker builds its World
-from those bytes; the farm's image is bit-identical to a local render; the job shows the cost."""
+"""A job's prepass (worker/schedule.py, issues 16 and 17's "in the farm"): a scene with
+radiosity (or caustics) is solved (its photon map built) once per job, by the worker that takes
+the job's first task; the result goes to Redis as plain bytes under its digest, every tile names
+that digest, and every worker builds its World from those bytes; the farm's image is
+bit-identical to a local render; the job shows the cost."""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import numpy as np
 from api_client import decode_image, reference, submit, wait_status
 
 from scenes import radiosity_scene
 from tracer.loading import load_scene
+from tracer.photon_map import PhotonMap
 from tracer.radiosity import RadiositySolution
 from tracer.world import World
 from worker.keys import k_job, k_prepass, k_tiles
 from worker.queue import PROBE, Queue
 from worker.scene_cache import SceneCache
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_a_radiosity_job_is_solved_once_and_renders_as_locally(api, redis_server, start_worker):
@@ -61,3 +68,22 @@ def test_workers_build_the_world_from_the_stored_bytes(api, redis_server):
             raise AssertionError("a digest that is not the job's was accepted")
     finally:
         cache.close()
+
+
+def test_a_caustics_job_builds_its_photon_map_once(api, redis_server, start_worker):
+    """scenes/caustics.json (a glass sphere and a mirror over a floor), small: its photon map is
+    built once, stored for the job, and the farm's image equals a local render bit for bit."""
+    doc = json.loads((ROOT / "scenes" / "caustics.json").read_text())
+    doc["image"].update(width=48, height=36)
+    doc["caustics"]["photons"] = 20_000
+    job = submit(api, doc)
+    start_worker(name="w1")
+    start_worker(name="w2")
+    done = wait_status(api, job["id"])
+    assert done["prepass_s"] > 0
+    queue = Queue.from_url(redis_server.url)
+    stored = PhotonMap.from_bytes(queue.get_prepass(job["id"])["photons"])
+    local = World(load_scene(doc))
+    assert len(stored) == len(local.photon_map) > 0
+    r = api.get(f"/api/v1/jobs/{job['id']}/image", params={"format": "exr"})
+    assert np.array_equal(decode_image(r.content, ".exr"), reference(doc))
