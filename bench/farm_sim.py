@@ -53,7 +53,7 @@ sys.path.insert(0, str(ROOT))
 
 import worker.loop as loop  # noqa: E402
 from bench.queue_bench import calls_between, commandstats, redis_cpu_s  # noqa: E402
-from bench.sim_worker import run_process  # noqa: E402
+from bench.sim_worker import run_process, worker_report  # noqa: E402
 from worker.keys import K_WORKERS  # noqa: E402
 from worker.loop import Worker, WorkerConfig  # noqa: E402
 from worker.queue import _SCRIPTS, Queue, Status  # noqa: E402
@@ -163,13 +163,7 @@ def _worker_proc(url: str, names: list[str], seconds: dict, _payload: int,
         w.stop()
     for t in threads:
         t.join(timeout=30)
-    out.put({
-        "take_s": [x for w in workers for x in w.take_s],
-        "commit_s": [x for w in workers for x in w.commit_s],
-        "looks": sum(w.looks for w in workers),
-        "tiles": sum(w.tiles_done for w in workers),
-        "aborted": sum(w.tiles_aborted for w in workers),
-    })  # fmt: skip
+    out.put(worker_report(workers))
 
 
 # -- the simulated service -----------------------------------------------------------------------

@@ -26,18 +26,13 @@ import httpx
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from farm_bench import iso  # noqa: E402
 from local_farm import ROOT, local_farm  # noqa: E402
 from seeds_scene import seeds_scene  # noqa: E402
 
 sys.path.insert(0, str(ROOT))
 from tracer.imageio import read_image  # noqa: E402
 from worker.queue import Queue  # noqa: E402
-
-
-def iso(stamp: str) -> float:
-    from datetime import datetime
-
-    return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
 
 
 def run_job(base: str, auth: dict, srv, doc: dict, progressive: bool, out: Path) -> dict:

@@ -28,6 +28,7 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from farm_bench import iso  # noqa: E402
 from local_farm import ROOT, local_farm  # noqa: E402
 
 sys.path.insert(0, str(ROOT))
@@ -67,12 +68,6 @@ def gradient_scene(width: int, height: int, spp: int) -> dict:
         },
         "objects": objects,
     }  # fmt: skip
-
-
-def iso(stamp: str) -> float:
-    from datetime import datetime
-
-    return datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
 
 
 def one_run(doc: dict, tile: int, workers: int, probe: bool, data: Path) -> dict:

@@ -285,10 +285,16 @@ def run_process(host: str, port: int, names: list[str], seconds: dict, payload_b
         return workers
 
     workers = asyncio.run(main())
-    out.put({
+    out.put(worker_report(workers))
+
+
+def worker_report(workers) -> dict:
+    """What a process of simulated workers reports (asyncio ones or real Workers on threads):
+    the take and commit latencies, looks for work, tiles done and aborted."""
+    return {
         "take_s": [x for w in workers for x in w.take_s],
         "commit_s": [x for w in workers for x in w.commit_s],
         "looks": sum(w.looks for w in workers),
         "tiles": sum(w.tiles_done for w in workers),
         "aborted": sum(w.tiles_aborted for w in workers),
-    })  # fmt: skip
+    }

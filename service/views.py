@@ -230,14 +230,15 @@ def job_view(rec: dict[str, Any], now: float | None = None,
     """A Queue.job record as the API's Job JSON; `behind`: the job it is queued behind."""
     now = time.time() if now is None else now
     total = rec["tiles_total"]
-    eta = None if behind else eta_seconds(rec, now)
+    estimate = eta_seconds(rec, now)  # progress's too, while queued behind another job
+    eta = None if behind else estimate
     return {
         "id": rec["id"],
         "name": rec["name"],
         "status": rec["status"],
         "tiles_total": total,
         "tiles_done": rec["tiles_done"],
-        "progress": progress(rec, eta_seconds(rec, now), now),
+        "progress": progress(rec, estimate, now),
         "eta_s": eta,
         "progressive": bool(rec.get("progressive")),
         "pass": rec.get("pass", 1),
