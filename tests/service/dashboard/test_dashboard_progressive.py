@@ -117,9 +117,12 @@ def test_a_progressive_job_from_the_form_shows_its_passes_to_the_plain_jobs_imag
     assert len(numbers) >= 3, shown  # most passes take several frames
     grids = [s["grid"] for s in seen]
     assert grids == sorted(grids) and {1, 5} <= set(grids), grids
-    for k in sorted(set(grids) - {1}):  # each later pass's grid starts again and fills in
+    restarted = 0
+    for k in sorted(set(grids) - {1}):  # each later pass's grid fills in, never back
         done = [s["done"] for s in seen if s["grid"] == k]
-        assert done[0] < 108 and done == sorted(done), (k, done)
+        assert done == sorted(done), (k, done)
+        restarted += done[0] < 108  # seen starting again (a pass within one frame is seen done)
+    assert restarted >= 1, grids
     assert (seen[-1]["grid"], seen[-1]["done"]) == (5, 108)
     shot(page, "progressive-done")
 
